@@ -88,7 +88,8 @@ class Robot(abc.ABC):
 
     # -- lifetime -----------------------------------------------------------------------
     def close(self) -> None:
-        """Release the robot (a real robot is stopped first)."""
+        """Release the robot (a real robot is stopped first). Nothing to do by default."""
+        return None
 
     def __enter__(self):
         return self

@@ -42,7 +42,10 @@ def wheel_speeds(params: RobotParams, left_units: float, right_units: float) -> 
     return left_units * k * params.wheel_gain_left, right_units * k * params.wheel_gain_right
 
 
-def displacement(before: tuple[float, float, float], after: tuple[float, float, float]) -> np.ndarray:
+Pose = tuple[float, float, float]
+
+
+def displacement(before: Pose, after: Pose) -> np.ndarray:
     """Observed displacement v = [chord length [m], chord angle [rad]] in the frame of ``before``.
 
     The chord angle is measured from the robot's heading before the move (SPEC §4); a robot
@@ -64,15 +67,16 @@ def target_vector(pose: tuple[float, float, float], target_xy) -> np.ndarray:
     return np.array([d, wrap_angle(math.atan2(dy, dx) - pose[2])])
 
 
-def odometry(d_left_pulses: float, d_right_pulses: float,
-             travel_per_pulse: float, axle: float = NOMINAL_AXLE_LENGTH) -> tuple[float, float, float]:
+def odometry(d_left_pulses: float, d_right_pulses: float, travel_per_pulse: float,
+             axle: float = NOMINAL_AXLE_LENGTH) -> Pose:
     """Pose change (x, y, theta) in the start frame from encoder increments, assuming each wheel
     kept a constant speed over the interval (one arc), as the host must on a real robot."""
     sl, sr = d_left_pulses * travel_per_pulse, d_right_pulses * travel_per_pulse
     return integrate((0.0, 0.0, 0.0), sl, sr, 1.0, axle)
 
 
-def inverse_arc(d: float, a: float, dt: float, axle: float = NOMINAL_AXLE_LENGTH) -> tuple[float, float]:
+def inverse_arc(d: float, a: float, dt: float,
+                axle: float = NOMINAL_AXLE_LENGTH) -> tuple[float, float]:
     """Wheel surface speeds [m/s] whose single arc of ``dt`` s ends exactly at u = [d, a].
 
     The arc through the origin, tangent to the heading, ending at the target has turning angle
