@@ -1,0 +1,402 @@
+"""Worlds described in small TOML files, and how they are built in PyBullet.
+
+A world file (all lengths metres, angles degrees, speeds Khepera units)::
+
+    name = "arena"                       # optional, defaults to the file's stem
+    description = "free text"            # optional
+    mover_period = 0.256                 # s, control period of the moving robots' reflex
+
+    [bounds]                             # optional: no [bounds] = unbounded ("open")
+    size = [1.0, 1.0]                    # inner size x, y of the walled rectangle
+    center = [0.0, 0.0]
+    wall_height = 0.06
+    wall_thickness = 0.02
+
+    [robot]                              # the learner's start pose
+    start = [0.0, 0.0, 0.0]              # x, y, heading (deg)
+
+    [[obstacles]]                        # any number
+    kind = "cylinder"                    # "cylinder" (pillar), "sphere" or "box"
+    position = [0.2, 0.3]
+    radius = 0.03                        # cylinder, sphere
+    height = 0.08                        # cylinder (box: size = [sx, sy, sz], yaw = deg)
+
+    [[movers]]                           # moving Kheperas (forward drive + Braitenberg)
+    start = [0.3, -0.3, 90.0]
+    speed = 5                            # forward drive per wheel [units]
+
+    [[lamps]]
+    position = [0.0, 0.0, 0.3]           # x, y, z
+    intensity = 300.0                    # ambient drop at 10 cm head-on (khepera.sensors)
+
+Unknown keys, missing keys and bad values raise :class:`WorldError` naming the file and key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .params import NOMINAL_BODY_DIAMETER
+
+WORLDS_DIR = Path(__file__).resolve().parent / "worlds"
+ROBOT_RADIUS = NOMINAL_BODY_DIAMETER / 2
+OPEN_EXTENT = 2.5  # m: free_point() in an unbounded world samples the square +-OPEN_EXTENT
+
+
+class WorldError(ValueError):
+    """A world file that cannot be loaded; the message names the file and the bad key."""
+
+
+@dataclass(frozen=True)
+class Bounds:
+    size: tuple[float, float]
+    center: tuple[float, float] = (0.0, 0.0)
+    wall_height: float = 0.06
+    wall_thickness: float = 0.02
+
+    @property
+    def limits(self) -> tuple[float, float, float, float]:
+        """(xmin, xmax, ymin, ymax) of the free inside of the walls [m]."""
+        cx, cy = self.center
+        hx, hy = self.size[0] / 2, self.size[1] / 2
+        return (cx - hx, cx + hx, cy - hy, cy + hy)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    kind: str  # "cylinder", "sphere", "box"
+    position: tuple[float, float]
+    radius: float = 0.0  # cylinder, sphere
+    height: float = 0.0  # cylinder
+    size: tuple[float, float, float] = (0.0, 0.0, 0.0)  # box full extents
+    yaw: float = 0.0  # box, rad
+
+    def footprint_distance(self, x: float, y: float) -> float:
+        """Distance [m] in the floor plane from (x, y) to the obstacle's outline (< 0 inside)."""
+        ox, oy = self.position
+        if self.kind != "box":
+            return math.hypot(x - ox, y - oy) - self.radius
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        lx = c * (x - ox) + s * (y - oy)
+        ly = -s * (x - ox) + c * (y - oy)
+        qx, qy = abs(lx) - self.size[0] / 2, abs(ly) - self.size[1] / 2
+        outside = math.hypot(max(qx, 0.0), max(qy, 0.0))
+        return outside + min(max(qx, qy), 0.0)
+
+
+@dataclass(frozen=True)
+class MoverSpec:
+    start: tuple[float, float, float]  # x, y [m], theta [rad]
+    speed: int = 5
+
+
+@dataclass(frozen=True)
+class Lamp:
+    position: tuple[float, float, float]
+    intensity: float = 300.0
+
+
+@dataclass(frozen=True)
+class World:
+    """A loaded world description (nothing PyBullet here)."""
+
+    name: str
+    source: str
+    robot_start: tuple[float, float, float] = (0.0, 0.0, 0.0)  # x, y [m], theta [rad]
+    bounds: Bounds | None = None
+    obstacles: tuple[Obstacle, ...] = ()
+    movers: tuple[MoverSpec, ...] = ()
+    lamps: tuple[Lamp, ...] = ()
+    mover_period: float = 0.256
+    description: str = ""
+    extra: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def limits(self) -> tuple[float, float, float, float] | None:
+        return None if self.bounds is None else self.bounds.limits
+
+    def clearance(self, x: float, y: float) -> float:
+        """Distance [m] from (x, y) to the nearest wall or obstacle outline (inf in open space)."""
+        best = math.inf
+        if self.bounds is not None:
+            xmin, xmax, ymin, ymax = self.bounds.limits
+            best = min(x - xmin, xmax - x, y - ymin, ymax - y)
+        for ob in self.obstacles:
+            best = min(best, ob.footprint_distance(x, y))
+        return best
+
+    def free_point(self, rng: np.random.Generator, clearance: float = 0.1,
+                   tries: int = 10000) -> tuple[float, float]:
+        """A uniformly random point whose distance to every wall and obstacle is >= clearance."""
+        if self.bounds is None:
+            xmin, xmax, ymin, ymax = -OPEN_EXTENT, OPEN_EXTENT, -OPEN_EXTENT, OPEN_EXTENT
+        else:
+            xmin, xmax, ymin, ymax = self.bounds.limits
+        for _ in range(tries):
+            x, y = rng.uniform(xmin, xmax), rng.uniform(ymin, ymax)
+            if self.clearance(x, y) >= clearance:
+                return float(x), float(y)
+        raise ValueError(f"world {self.name!r}: no free point with clearance {clearance} m")
+
+    def lamp_array(self) -> np.ndarray:
+        """Lamps as an (m, 4) array [x, y, z, intensity]."""
+        return np.array([[*lp.position, lp.intensity] for lp in self.lamps]).reshape(-1, 4)
+
+
+# -- loading -----------------------------------------------------------------------------
+
+class _Reader:
+    def __init__(self, source: str):
+        self.source = source
+
+    def error(self, key: str, problem: str) -> WorldError:
+        return WorldError(f"{self.source}: {key}: {problem}")
+
+    def check_keys(self, table: dict, where: str, allowed: set[str],
+                   required: set[str] = frozenset()):
+        if not isinstance(table, dict):
+            raise self.error(where, "must be a table")
+        for key in table:
+            if key not in allowed:
+                raise self.error(f"{where}.{key}" if where else key,
+                                 f"unknown key (known: {', '.join(sorted(allowed))})")
+        for key in required:
+            if key not in table:
+                raise self.error(f"{where}.{key}" if where else key, "missing")
+
+    def number(self, table: dict, key: str, where: str, default=None, positive=False,
+               nonneg=False) -> float:
+        name = f"{where}.{key}" if where else key
+        if key not in table:
+            if default is None:
+                raise self.error(name, "missing")
+            return float(default)
+        value = table[key]
+        if (isinstance(value, bool) or not isinstance(value, int | float)
+                or not math.isfinite(value)):
+            raise self.error(name, f"{value!r} is not a finite number")
+        if positive and value <= 0:
+            raise self.error(name, f"{value!r} must be > 0")
+        if nonneg and value < 0:
+            raise self.error(name, f"{value!r} must be >= 0")
+        return float(value)
+
+    def vector(self, table: dict, key: str, where: str, n: int, default=None) -> tuple[float, ...]:
+        name = f"{where}.{key}" if where else key
+        if key not in table:
+            if default is None:
+                raise self.error(name, "missing")
+            return tuple(default)
+        value = table[key]
+        if (not isinstance(value, list) or len(value) != n
+                or not all(isinstance(v, int | float) and not isinstance(v, bool)
+                           and math.isfinite(v) for v in value)):
+            raise self.error(name, f"{value!r} must be a list of {n} finite numbers")
+        return tuple(float(v) for v in value)
+
+
+def _pose(values: tuple[float, float, float]) -> tuple[float, float, float]:
+    return values[0], values[1], math.radians(values[2])
+
+
+def parse_world(data: dict, source: str = "<world>", name: str = "world") -> World:
+    """Build a :class:`World` from a parsed TOML table; WorldError for anything malformed."""
+    rd = _Reader(source)
+    rd.check_keys(data, "", {"name", "description", "mover_period", "bounds", "robot",
+                             "obstacles", "movers", "lamps"})
+    wname = data.get("name", name)
+    if not isinstance(wname, str) or not wname:
+        raise rd.error("name", f"{wname!r} must be a non-empty string")
+    desc = data.get("description", "")
+    if not isinstance(desc, str):
+        raise rd.error("description", f"{desc!r} must be a string")
+    period = rd.number(data, "mover_period", "", default=0.256, positive=True)
+
+    bounds = None
+    if "bounds" in data:
+        b = data["bounds"]
+        rd.check_keys(b, "bounds", {"size", "center", "wall_height", "wall_thickness"}, {"size"})
+        size = rd.vector(b, "size", "bounds", 2)
+        if min(size) <= 2 * ROBOT_RADIUS:
+            raise rd.error("bounds.size", f"{list(size)!r} must exceed the robot's diameter")
+        bounds = Bounds(size=size, center=rd.vector(b, "center", "bounds", 2, (0.0, 0.0)),
+                        wall_height=rd.number(b, "wall_height", "bounds", 0.06, positive=True),
+                        wall_thickness=rd.number(b, "wall_thickness", "bounds", 0.02,
+                                                 positive=True))
+
+    start = (0.0, 0.0, 0.0)
+    if "robot" in data:
+        rd.check_keys(data["robot"], "robot", {"start"}, {"start"})
+        start = _pose(rd.vector(data["robot"], "start", "robot", 3))
+
+    obstacles = []
+    obs_list = data.get("obstacles", [])
+    if not isinstance(obs_list, list):
+        raise rd.error("obstacles", "must be an array of tables ([[obstacles]])")
+    for i, ob in enumerate(obs_list):
+        where = f"obstacles[{i}]"
+        rd.check_keys(ob, where, {"kind", "position", "radius", "height", "size", "yaw"},
+                      {"kind", "position"})
+        kind = ob["kind"]
+        pos = rd.vector(ob, "position", where, 2)
+        if kind == "cylinder":
+            rd.check_keys(ob, where, {"kind", "position", "radius", "height"}, {"radius"})
+            obstacles.append(Obstacle("cylinder", pos,
+                                      radius=rd.number(ob, "radius", where, positive=True),
+                                      height=rd.number(ob, "height", where, 0.08, positive=True)))
+        elif kind == "sphere":
+            rd.check_keys(ob, where, {"kind", "position", "radius"}, {"radius"})
+            obstacles.append(Obstacle("sphere", pos,
+                                      radius=rd.number(ob, "radius", where, positive=True)))
+        elif kind == "box":
+            rd.check_keys(ob, where, {"kind", "position", "size", "yaw"}, {"size"})
+            size = rd.vector(ob, "size", where, 3)
+            if min(size) <= 0:
+                raise rd.error(f"{where}.size", f"{list(size)!r} must be positive")
+            obstacles.append(Obstacle("box", pos, size=size,
+                                      yaw=math.radians(rd.number(ob, "yaw", where, 0.0))))
+        else:
+            raise rd.error(f"{where}.kind", f"{kind!r} must be one of cylinder, sphere, box")
+
+    movers = []
+    mv_list = data.get("movers", [])
+    if not isinstance(mv_list, list):
+        raise rd.error("movers", "must be an array of tables ([[movers]])")
+    for i, mv in enumerate(mv_list):
+        where = f"movers[{i}]"
+        rd.check_keys(mv, where, {"start", "speed"}, {"start"})
+        speed = mv.get("speed", 5)
+        if isinstance(speed, bool) or not isinstance(speed, int) or abs(speed) > 127:
+            raise rd.error(f"{where}.speed", f"{speed!r} must be an integer in -127..127")
+        movers.append(MoverSpec(_pose(rd.vector(mv, "start", where, 3)), speed))
+
+    lamps = []
+    lp_list = data.get("lamps", [])
+    if not isinstance(lp_list, list):
+        raise rd.error("lamps", "must be an array of tables ([[lamps]])")
+    for i, lp in enumerate(lp_list):
+        where = f"lamps[{i}]"
+        rd.check_keys(lp, where, {"position", "intensity"}, {"position"})
+        lamps.append(Lamp(rd.vector(lp, "position", where, 3),
+                          rd.number(lp, "intensity", where, 300.0, nonneg=True)))
+
+    world = World(name=wname, source=source, robot_start=start, bounds=bounds,
+                  obstacles=tuple(obstacles), movers=tuple(movers), lamps=tuple(lamps),
+                  mover_period=period, description=desc)
+    # every robot must start clear of walls and obstacles, and of the other robots
+    starts = [("robot.start", start)] + [(f"movers[{i}].start", m.start)
+                                          for i, m in enumerate(movers)]
+    for key, (x, y, _) in starts:
+        if world.clearance(x, y) < ROBOT_RADIUS:
+            raise rd.error(key, f"({x}, {y}) overlaps a wall or an obstacle")
+    for i in range(len(starts)):
+        for j in range(i):
+            (ki, pi), (_, pj) = starts[i], starts[j]
+            if math.hypot(pi[0] - pj[0], pi[1] - pj[1]) < 2 * ROBOT_RADIUS:
+                raise rd.error(ki, f"({pi[0]}, {pi[1]}) overlaps another robot")
+    return world
+
+
+def load_world(world: str | Path) -> World:
+    """Load a world by name ("open", "arena": shipped in khepera/worlds) or by a .toml path."""
+    path = Path(world)
+    if path.suffix != ".toml" and not path.exists():
+        path = WORLDS_DIR / f"{world}.toml"
+        if not path.is_file():
+            known = ", ".join(sorted(p.stem for p in WORLDS_DIR.glob("*.toml")))
+            raise WorldError(f"unknown world {str(world)!r} (shipped: {known}; or a .toml path)")
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise WorldError(f"{path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise WorldError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    return parse_world(data, str(path), path.stem)
+
+
+# -- building in PyBullet ------------------------------------------------------------------
+
+WALL_RGBA = (0.35, 0.35, 0.4, 1.0)
+PILLAR_RGBA = (0.75, 0.55, 0.3, 1.0)
+SPHERE_RGBA = (0.3, 0.6, 0.35, 1.0)
+FLOOR_RGBA = (0.92, 0.92, 0.9, 1.0)
+
+
+Vec3 = tuple[float, float, float]
+
+
+def _wall_boxes(bounds: Bounds) -> list[tuple[Vec3, Vec3]]:
+    """(half extents, centre) of the 4 walls around the inner rectangle."""
+    xmin, xmax, ymin, ymax = bounds.limits
+    t, h = bounds.wall_thickness, bounds.wall_height
+    cx, cy = bounds.center
+    hx, hy = (xmax - xmin) / 2 + t, (ymax - ymin) / 2
+    return [((hx, t / 2, h / 2), (cx, ymax + t / 2, h / 2)),
+            ((hx, t / 2, h / 2), (cx, ymin - t / 2, h / 2)),
+            ((t / 2, hy, h / 2), (xmax + t / 2, cy, h / 2)),
+            ((t / 2, hy, h / 2), (xmin - t / 2, cy, h / 2))]
+
+
+@dataclass
+class BuiltWorld:
+    """PyBullet ids of a built world."""
+
+    floor: int
+    statics: list[int]  # one static body per wall and obstacle, in file order (walls first)
+
+
+def build_world(world: World, pb, cid: int, floor_collision: bool = True) -> BuiltWorld:
+    """Create the world's bodies in PyBullet client ``cid`` (``pb`` is the pybullet module).
+
+    One static body (collision + coloured visual) per wall and obstacle: separate bodies keep
+    the broad phase effective for ray tests (a compound body spanning the arena makes every
+    ray test every child). The floor is a plane, with collision only if ``floor_collision``
+    (the kinematic model needs none, and a plane costs every ray a narrow-phase test).
+    """
+    kw = {"physicsClientId": cid}
+    extent = 6.0 if world.bounds is None else max(world.bounds.size) + 1.0
+    floor_vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[extent, extent, 0.0005],
+                                     rgbaColor=FLOOR_RGBA, visualFramePosition=[0, 0, -0.0005],
+                                     **kw)
+    floor_col = pb.createCollisionShape(pb.GEOM_PLANE, **kw) if floor_collision else -1
+    cx, cy = (0.0, 0.0) if world.bounds is None else world.bounds.center
+    floor = pb.createMultiBody(0, floor_col, floor_vis, basePosition=[cx, cy, 0.0], **kw)
+    if floor_collision:
+        pb.changeDynamics(floor, -1, lateralFriction=1.0, **kw)
+
+    shapes = []  # (type, shape kwargs, position, orientation, rgba)
+    if world.bounds is not None:
+        for half, centre in _wall_boxes(world.bounds):
+            shapes.append((pb.GEOM_BOX, {"halfExtents": half}, centre, (0, 0, 0, 1), WALL_RGBA))
+    for ob in world.obstacles:
+        x, y = ob.position
+        if ob.kind == "cylinder":
+            shapes.append((pb.GEOM_CYLINDER, {"radius": ob.radius, "height": ob.height},
+                           (x, y, ob.height / 2), (0, 0, 0, 1), PILLAR_RGBA))
+        elif ob.kind == "sphere":
+            shapes.append((pb.GEOM_SPHERE, {"radius": ob.radius}, (x, y, ob.radius),
+                           (0, 0, 0, 1), SPHERE_RGBA))
+        else:
+            half = tuple(s / 2 for s in ob.size)
+            q = (0.0, 0.0, math.sin(ob.yaw / 2), math.cos(ob.yaw / 2))
+            shapes.append((pb.GEOM_BOX, {"halfExtents": half}, (x, y, half[2]), q, WALL_RGBA))
+
+    statics = []
+    for typ, args, pos, orn, rgba in shapes:
+        col = pb.createCollisionShape(typ, **args, **kw)
+        vis_args = dict(args)
+        if "height" in vis_args:
+            vis_args["length"] = vis_args.pop("height")
+        vis = pb.createVisualShape(typ, rgbaColor=rgba, **vis_args, **kw)
+        body = pb.createMultiBody(0, col, vis, basePosition=list(pos), baseOrientation=list(orn),
+                                  **kw)
+        pb.changeDynamics(body, -1, lateralFriction=0.5, **kw)
+        pb.setCollisionFilterGroupMask(body, -1, 1, 0xFFFF, **kw)  # group 1: seen by IR rays
+        statics.append(body)
+    return BuiltWorld(floor=floor, statics=statics)

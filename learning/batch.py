@@ -1,0 +1,575 @@
+"""Batch training of the extended SOM (thesis §4.4-4.6, SPEC §5).
+
+Su's ordered initialisation, K-means (LBG), Kohonen's batch map with Nadaraya-Watson smoothing
+and with local linear smoothing (LLS), and batch gradient descent (BGD) for the control matrices
+M with and without LLS. Everything works on plain arrays: ``w`` (N, 2) weight sensory vectors
+[m, rad], ``M`` (N, 2, 2) control matrices [speed units per m / per rad], a
+:class:`learning.lattice.Lattice`, samples ``V`` (n, 2) [m, rad] and ``C`` (n, 2) [units].
+:class:`BatchTrainer` wraps them in a scikit-learn style estimator for an ExtendedSOM.
+
+No Python loop runs over samples or neurons; only the iterations are a loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from khepera.kinematics import wrap_angle
+
+from .lattice import Lattice, winners
+
+# Directions of the weighted offset covariance with a variance below this [lattice units^2]
+# are treated as degenerate: the fit is local-constant (Nadaraya-Watson) along them.
+LLS_MIN_VARIANCE = 1e-3
+# Leverage mu^T C^+ mu above this means s lies far outside its populated neighbours: the local
+# line would extrapolate wildly, so that s falls back to Nadaraya-Watson.
+LLS_MAX_LEVERAGE = 50.0
+
+
+# ----------------------------------------------------------------------------------------------
+# schedules (eq. 25)
+
+
+def exp_schedule(start: float, end: float, n: int) -> np.ndarray:
+    """Values decaying exponentially from ``start`` (iteration 0) to ``end`` (iteration n-1),
+    the form of eq. 25 with t_max = n - 1. Zero at either end gives zeros (no neighbourhood)."""
+    if n < 1:
+        return np.zeros(0)
+    start, end = float(start), float(end)
+    if start < 0 or end < 0 or not (math.isfinite(start) and math.isfinite(end)):
+        raise ValueError(f"schedule {start}:{end} must be finite numbers >= 0")
+    if start == 0 or end == 0:
+        if start != end:
+            raise ValueError(f"schedule {start}:{end}: an exponential schedule cannot reach 0; "
+                             "use 0:0 for no neighbourhood")
+        return np.zeros(n)
+    if n == 1:
+        return np.array([start])
+    return start * (end / start) ** (np.arange(n) / (n - 1))
+
+
+def _as_pair(value, name: str) -> tuple[float, float]:
+    if np.ndim(value) == 0:
+        return float(value), float(value)
+    pair = tuple(float(x) for x in value)
+    if len(pair) != 2:
+        raise ValueError(f"{name} must be a number or a (start, end) pair, got {value!r}")
+    return pair
+
+
+# ----------------------------------------------------------------------------------------------
+# winners
+
+
+def fast_winners(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float) -> np.ndarray:
+    """The winners of :func:`learning.lattice.winners` (eqs. 9-11) without comparing every
+    sample with every neuron.
+
+    The neurons are sorted by angle around the circle. Going left and right from a sample's
+    angle, the angle differences grow, so its K nearest neurons in angle (eq. 9) are the first
+    p on the left and the first K - p on the right, p found by merging the two sorted sides
+    (a two-pointer count): a contiguous run of K neurons in the sorted order. Q (eqs. 10-11)
+    is then evaluated on that run only. Rows where the K-th place is a tie in angle (the
+    lower indices must win, e.g. a column of equal angles) are handed to ``winners``; ties in Q
+    go to the lower index. The answer equals ``winners`` except, at most, in ties that only
+    rounding decides. Falls back to ``winners`` when 2K + 2 >= N.
+    """
+    w = np.asarray(w, dtype=float)
+    V = np.asarray(V, dtype=float).reshape(-1, 2)
+    N = len(w)
+    K = int(min(K, N))
+    if 2 * K + 2 >= N or len(V) == 0:
+        return winners(w, V, K, b, g)
+    aw = wrap_angle(w[:, 1])
+    order = np.argsort(aw, kind="stable")
+    a_sorted = aw[order]
+    # the sorted circle unrolled with P = K + 1 neurons of padding each side, shifted by -+2 pi:
+    # every window of consecutive entries is then a row of a strided view (no index arrays)
+    P = K + 1
+    idx = np.concatenate([order[-P:], order, order[:P]])
+    a_ext = np.concatenate([a_sorted[-P:] - 2 * np.pi, a_sorted, a_sorted[:P] + 2 * np.pi])
+    swv = np.lib.stride_tricks.sliding_window_view
+    av = wrap_angle(V[:, 1])
+    ins = np.searchsorted(a_sorted, av)  # a_sorted[ins - 1] < av <= a_sorted[ins]
+    da = np.abs(swv(a_ext, 2 * P)[ins] - av[:, None])  # window: P left, then P right
+    left = da[:, P - 1::-1]  # left[:, j]: the (j+1)-th neuron to the left, increasing in j
+    right = da[:, P:]  # right[:, j]: the (j+1)-th to the right, increasing in j
+    p = np.count_nonzero(left[:, :K] < right[:, K - 1::-1], axis=1)  # taken from the left
+    rows = np.arange(len(V))
+    inf = np.full(len(V), np.inf)
+    thr = np.maximum(np.where(p > 0, left[rows, np.maximum(p - 1, 0)], -inf),
+                     np.where(p < K, right[rows, np.maximum(K - p - 1, 0)], -inf))
+    nxt = np.minimum(left[rows, p], right[rows, K - p])  # the best neurons left out
+    tie = nxt <= thr
+    start = ins + P - p  # the K-run in a_ext coordinates
+    run_a = swv(a_ext, K)[start]
+    run_d = swv(w[idx, 0], K)[start]
+    dda = run_a - av[:, None]
+    dd = run_d - V[:, 0, None]
+    q2 = b * dd * dd + g * dda * dda
+    best = np.min(q2, axis=1, keepdims=True)
+    s = np.min(np.where(q2 == best, swv(idx, K)[start], N), axis=1)  # ties in Q: lowest index
+    if tie.any():
+        s[tie] = winners(w, V[tie], K, b, g)
+    return s
+
+
+def quantisation_error(w: np.ndarray, V: np.ndarray, s: np.ndarray, b: float, g: float) -> float:
+    """Mean weighted distance Q (eq. 11) between each sample and its winner's w."""
+    da = wrap_angle(V[:, 1] - w[s, 1])
+    return float(np.mean(np.sqrt(b * (V[:, 0] - w[s, 0]) ** 2 + g * da ** 2)))
+
+
+# ----------------------------------------------------------------------------------------------
+# Su's initialisation (§4.4)
+
+
+def _weighted_points(V: np.ndarray, b: float, g: float) -> np.ndarray:
+    return np.column_stack([math.sqrt(b) * V[:, 0], math.sqrt(g) * V[:, 1]])
+
+
+def _farthest_pair(P: np.ndarray) -> tuple[int, int]:
+    """Indices of the two points farthest apart (Euclidean). The pair lies on the convex hull,
+    so only hull vertices are compared when there are many points."""
+    idx = np.arange(len(P))
+    if len(P) > 64:
+        try:
+            from scipy.spatial import ConvexHull
+
+            idx = ConvexHull(P).vertices
+        except Exception:  # degenerate (collinear) sets: compare everything in chunks
+            idx = np.arange(len(P))
+    Q = P[idx]
+    best, pair = -1.0, (0, min(1, len(P) - 1))
+    for lo in range(0, len(Q), 2048):  # chunks over rows only: memory stays O(2048 n)
+        d2 = np.sum((Q[lo:lo + 2048, None, :] - Q[None, :, :]) ** 2, axis=2)
+        i, j = np.unravel_index(np.argmax(d2), d2.shape)
+        if d2[i, j] > best:
+            best, pair = float(d2[i, j]), (int(idx[lo + i]), int(idx[j]))
+    return pair
+
+
+def bilinear_grid(X: int, Y: int, w11, w1Y, wX1, wXY) -> np.ndarray:
+    """w for an X x Y lattice from its four corners by eqs. 19-23 (edges by linear
+    interpolation, eqs. 19-22; interior between the side edges, eq. 23), flat (N, 2)."""
+    p = (np.arange(X) / (X - 1) if X > 1 else np.zeros(1))[:, None, None]
+    q = (np.arange(Y) / (Y - 1) if Y > 1 else np.zeros(1))[None, :, None]
+    w11, w1Y, wX1, wXY = (np.asarray(c, dtype=float) for c in (w11, w1Y, wX1, wXY))
+    grid = (1 - p) * (1 - q) * w11 + (1 - p) * q * w1Y + p * (1 - q) * wX1 + p * q * wXY
+    return grid.reshape(X * Y, 2)
+
+
+def su_corners(V: np.ndarray, b: float, g: float) -> dict[str, np.ndarray]:
+    """Su's four corner samples (§4.4): the farthest pair (weighted distance of eq. 11) gives
+    w_{X,1} and w_{1,Y}; the sample farthest from both gives w_{1,1}; the sample farthest from
+    those three gives w_{X,Y}. "Farthest from a set" = largest SUM of distances to its members
+    (the largest distance to the nearest member would pick the middle of a long edge).
+
+    Angles are compared unwrapped: the lattice spans a in (-pi, pi] as an interval, and the
+    wrapped distance would call a = -3 and a = 3 neighbours and fold the initial map. The two
+    diagonals found are then placed on the lattice (any of its 8 symmetries gives the same
+    map) so that rows run with distance d and columns with angle a, as in the ordered
+    initialisation (w_{1,1} = [0, a_min], w_{X,Y} = [D, a_max]).
+    Returns a dict with keys "11", "1Y", "X1", "XY" (each [d, a]).
+    """
+    V = np.asarray(V, dtype=float).reshape(-1, 2)
+    if len(V) < 4:
+        raise ValueError(f"Su's initialisation needs at least 4 samples, got {len(V)}")
+    P = _weighted_points(V, b, g)
+    i, j = _farthest_pair(P)
+    chosen = [i, j]
+    for _ in range(2):
+        dsum = np.sum(np.sqrt(np.sum((P[:, None, :] - P[None, chosen, :]) ** 2, axis=2)), axis=1)
+        dsum[chosen] = -1.0
+        chosen.append(int(np.argmax(dsum)))
+    k, m = chosen[2], chosen[3]
+    # the lattice is symmetric: of the 8 ways to put the two diagonals on the corners, take
+    # the one where rows run with d and columns with a (Su's labels are one of them)
+    best = None
+    for diag_a, diag_b in (((i, j), (k, m)), ((k, m), (i, j))):
+        for x1, y1 in (diag_a, diag_a[::-1]):
+            for c11, cxy in (diag_b, diag_b[::-1]):
+                score = (P[x1, 0] + P[cxy, 0] - P[c11, 0] - P[y1, 0]
+                         + P[y1, 1] + P[cxy, 1] - P[c11, 1] - P[x1, 1])
+                if best is None or score > best[0] + 1e-15:
+                    best = (score, x1, y1, c11, cxy)
+    _, x1, y1, c11, cxy = best
+    return {"11": V[c11], "1Y": V[y1], "X1": V[x1], "XY": V[cxy]}
+
+
+def su_init(V: np.ndarray, X: int, Y: int, b: float, g: float) -> np.ndarray:
+    """Su's ordered initialisation (§4.4): corners from the data, edges and interior by
+    eqs. 19-23. Returns w (X*Y, 2), flat index r = i * Y + j as in :class:`Lattice`."""
+    c = su_corners(V, b, g)
+    return bilinear_grid(X, Y, c["11"], c["1Y"], c["X1"], c["XY"])
+
+
+# ----------------------------------------------------------------------------------------------
+# smoothing kernels (eqs. 34-36 in the 2-D form of SPEC §5)
+
+
+def apply_kernel(lattice: Lattice, sigma: float | None, Z: np.ndarray) -> np.ndarray:
+    """H @ Z for the Gaussian neighbourhood H[r, s] = h(r, s) (eq. 14), Z (N, q).
+
+    h is separable on the lattice, h = h_i(i_r - i_s) h_j(j_r - j_s), so the product costs
+    O(N (X + Y) q) instead of O(N^2 q). ``sigma`` 0/None: the identity (eq. 26)."""
+    if not sigma:
+        return np.array(Z, dtype=float)
+    X, Y = lattice.X, lattice.Y
+    hx = np.exp(-np.subtract.outer(np.arange(X), np.arange(X)) ** 2 / (2.0 * sigma * sigma))
+    hy = np.exp(-np.subtract.outer(np.arange(Y), np.arange(Y)) ** 2 / (2.0 * sigma * sigma))
+    Zg = np.asarray(Z, dtype=float).reshape(X, Y, -1)
+    T = (hx @ Zg.reshape(X, -1)).reshape(X, Y, -1)  # sum over a of h_i(i - a) Z[a, b]
+    return np.matmul(hy, T).reshape(X * Y, -1)  # then over b of h_j(j - b)
+
+
+def _pinv_sym2(C: np.ndarray, min_var: float) -> np.ndarray:
+    """Pseudo-inverses of symmetric 2 x 2 matrices (N, 2, 2), eigenvalues below ``min_var``
+    treated as zero (closed-form eigen-decomposition)."""
+    a, b, c = C[:, 0, 0], C[:, 0, 1], C[:, 1, 1]
+    mean = 0.5 * (a + c)
+    rad = np.sqrt(0.25 * (a - c) ** 2 + b * b)
+    lam1, lam2 = mean + rad, mean - rad  # lam1 >= lam2
+    # unit eigenvector of lam1: (b, lam1 - a) or, if that vanishes, (lam1 - c, b)
+    u = np.stack([b, lam1 - a], axis=1)
+    alt = np.stack([lam1 - c, b], axis=1)
+    nu, nalt = np.hypot(u[:, 0], u[:, 1]), np.hypot(alt[:, 0], alt[:, 1])
+    u = np.where((nu >= nalt)[:, None], u, alt)
+    norm = np.maximum(nu, nalt)
+    u = np.where((norm > 0)[:, None], u / np.where(norm > 0, norm, 1.0)[:, None],
+                 np.array([1.0, 0.0]))
+    v = np.stack([-u[:, 1], u[:, 0]], axis=1)  # eigenvector of lam2
+    i1 = np.where(lam1 > min_var, 1.0 / np.where(lam1 > min_var, lam1, 1.0), 0.0)
+    i2 = np.where(lam2 > min_var, 1.0 / np.where(lam2 > min_var, lam2, 1.0), 0.0)
+    return (i1[:, None, None] * u[:, :, None] * u[:, None, :]
+            + i2[:, None, None] * v[:, :, None] * v[:, None, :])
+
+
+def _lls_terms(lattice: Lattice, n_r: np.ndarray, sigma: float | None, values: np.ndarray,
+               lls: bool, min_var: float, max_leverage: float):
+    """Kernel sums for the smoother: S0 (N,), the LLS coefficients (alpha (N,), gvec (N, 2))
+    and T0, T1, T2 = sum_r h n_r {1, i_r, j_r} values_r, each (N, q).
+
+    LLS in centred form (see :func:`smoothing_weights`): k(r, s) = h n_r (alpha_s - P_r . g_s)
+    / S0_s with g_s = C_s^+ mu_s and alpha_s = 1 + (mu_s + P_s) . g_s, P the lattice coords.
+    """
+    P = lattice.coords
+    n_r = np.asarray(n_r, dtype=float)
+    vals = np.asarray(values, dtype=float).reshape(len(P), -1)
+    q = vals.shape[1]
+    moments = np.column_stack([np.ones(len(P)), P, P[:, 0] ** 2, P[:, 0] * P[:, 1], P[:, 1] ** 2])
+    Z = np.concatenate([moments, vals, P[:, :1] * vals, P[:, 1:] * vals], axis=1)
+    R = apply_kernel(lattice, sigma, n_r[:, None] * Z)
+    S0 = R[:, 0]
+    T0, T1, T2 = R[:, 6:6 + q], R[:, 6 + q:6 + 2 * q], R[:, 6 + 2 * q:]
+    gvec = np.zeros((len(P), 2))
+    alpha = np.ones(len(P))
+    if lls and sigma:
+        safe = np.where(S0 > 0, S0, 1.0)
+        m1 = R[:, 1:3] / safe[:, None]  # weighted mean of r
+        m2 = R[:, 3:6] / safe[:, None]
+        cov = np.empty((len(P), 2, 2))  # weighted covariance of r (= of delta = r - s)
+        cov[:, 0, 0] = m2[:, 0] - m1[:, 0] ** 2
+        cov[:, 0, 1] = cov[:, 1, 0] = m2[:, 1] - m1[:, 0] * m1[:, 1]
+        cov[:, 1, 1] = m2[:, 2] - m1[:, 1] ** 2
+        mu = m1 - P  # S1 / S0, the weighted mean offset
+        gvec = np.einsum("nij,nj->ni", _pinv_sym2(cov, min_var), mu)
+        leverage = np.einsum("ni,ni->n", mu, gvec)
+        gvec[~(leverage <= max_leverage)] = 0.0  # extrapolating too far: Nadaraya-Watson
+        alpha = 1.0 + np.einsum("ni,ni->n", mu + P, gvec)
+    return S0, alpha, gvec, T0, T1, T2
+
+
+def smooth(lattice: Lattice, n_r: np.ndarray, sigma: float | None, values: np.ndarray,
+           lls: bool = True, min_var: float = LLS_MIN_VARIANCE,
+           max_leverage: float = LLS_MAX_LEVERAGE) -> tuple[np.ndarray, np.ndarray]:
+    """sum_r k(r, s) values_r for every s (eqs. 34 and 39 with normalised k), without forming
+    the N x N kernel; values (N, q). Returns (smoothed (N, q), defined mask (N,)): a neuron s
+    whose kernel holds no data (S0 = 0) is undefined (the caller keeps its old value)."""
+    S0, alpha, gvec, T0, T1, T2 = _lls_terms(lattice, n_r, sigma, values, lls, min_var,
+                                             max_leverage)
+    defined = S0 > 0
+    safe = np.where(defined, S0, 1.0)[:, None]
+    out = (alpha[:, None] * T0 - gvec[:, :1] * T1 - gvec[:, 1:] * T2) / safe
+    return out, defined
+
+
+def smoothing_weights(lattice: Lattice, n_r: np.ndarray, sigma: float | None, lls: bool = True,
+                      min_var: float = LLS_MIN_VARIANCE,
+                      max_leverage: float = LLS_MAX_LEVERAGE) -> tuple[np.ndarray, np.ndarray]:
+    """The explicit normalised kernel k[r, s] (N, N) that :func:`smooth` applies, and the mask
+    of defined columns. For inspection and tests; training uses :func:`smooth`.
+
+    Nadaraya-Watson (Kohonen's batch map): k = h(r,s) n_r / S0.
+    Local linear smoothing (eqs. 34-36, 2-D form of SPEC §5): the weighted least-squares fit
+    w_r ~ a + B (r - s) with weights h(r,s) n_r, w_s = a, i.e.
+        k(r, s) = h n_r (1 - delta^T S2^{-1} S1) / (S0 - S1^T S2^{-1} S1),
+    written in the equivalent centred form k = h n_r (1 - (delta - mu)^T C^+ mu) / S0 with
+    mu = S1 / S0 and C = S2 / S0 - mu mu^T the weighted covariance of delta = r - s; it sums
+    to one and cancels the first moment (sum_r k delta = 0) exactly. Directions of C with a
+    variance below ``min_var`` (a 1-D chain, few populated neighbours, small sigma) drop out of
+    C^+: the fit is local-constant along them, so where C is degenerate in both directions the
+    result is Nadaraya-Watson; so it is where s would be extrapolated from far away (leverage
+    mu^T C^+ mu > ``max_leverage``). ``sigma`` 0/None: no neighbourhood (K-means, eq. 37).
+    """
+    N = lattice.n
+    S0, alpha, gvec, _, _, _ = _lls_terms(lattice, n_r, sigma, np.zeros((N, 1)), lls, min_var,
+                                          max_leverage)
+    H = lattice.neighbourhood_matrix(sigma)
+    A = H * np.asarray(n_r, dtype=float)[:, None]
+    factor = alpha[None, :] - lattice.coords @ gvec.T  # [r, s]
+    defined = S0 > 0
+    return A * factor / np.where(defined, S0, 1.0)[None, :], defined
+
+
+# ----------------------------------------------------------------------------------------------
+# batch map (eqs. 33-37) and batch gradient descent (eqs. 38-40)
+
+
+def assign(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float):
+    """Winners s (n,), counts n_r (N,) and per-neuron means m_r (N, 2) of the lists (eq. 33).
+
+    The angle mean is taken neuron-relative on the circle: m_r = w_r + mean(wrap(a_v - a_r)),
+    so a neuron near +-pi whose list holds samples from both sides of the cut (the winner rule
+    wraps) gets a mean near +-pi, not near 0. Empty neurons get m_r = w_r (weight 0 anyway).
+    """
+    s = fast_winners(w, V, K, b, g)
+    N = len(w)
+    n_r = np.bincount(s, minlength=N).astype(float)
+    off = np.column_stack([V[:, 0] - w[s, 0], wrap_angle(V[:, 1] - w[s, 1])])
+    sums = np.column_stack([np.bincount(s, weights=off[:, k], minlength=N) for k in range(2)])
+    return s, n_r, w + sums / np.where(n_r > 0, n_r, 1.0)[:, None]
+
+
+def batch_map_step(w: np.ndarray, V: np.ndarray, lattice: Lattice, K: int, b: float, g: float,
+                   sigma: float | None, lls: bool = True):
+    """One batch-map iteration: assign samples to winners, means m_r (eq. 33), smoothed
+    w_s = sum_r k(r,s) m_r (eq. 34, normalised k). ``sigma`` 0/None is K-means/LBG (eq. 37).
+    Neurons with no data in their kernel (S0 = 0, e.g. empty neurons under K-means) keep their
+    weights. Returns (new w, winners s, n_r)."""
+    s, n_r, means = assign(w, V, K, b, g)
+    new, defined = smooth(lattice, n_r, sigma, means, lls)
+    return np.where(defined[:, None], new, w), s, n_r
+
+
+@dataclass
+class ListMoments:
+    """Per-neuron sums over the lists (winners s fixed): n_r (N,), Scv = sum c v^T (N, 2, 2),
+    Svv = sum v v^T (N, 2, 2), Scc = sum |c|^2 (N,). With w fixed during batch gradient descent
+    the lists do not change, so every BGD iteration is O(N), not O(T)."""
+
+    n_r: np.ndarray
+    Scv: np.ndarray
+    Svv: np.ndarray
+    Scc: np.ndarray
+
+    @classmethod
+    def of(cls, V: np.ndarray, C: np.ndarray, s: np.ndarray, N: int) -> ListMoments:
+        def per_neuron(x):  # (n, q) -> (N, q) sums by winner
+            return np.column_stack([np.bincount(s, weights=x[:, k], minlength=N)
+                                    for k in range(x.shape[1])])
+
+        cv = (C[:, :, None] * V[:, None, :]).reshape(-1, 4)
+        vv = (V[:, :, None] * V[:, None, :]).reshape(-1, 4)
+        return cls(n_r=np.bincount(s, minlength=N).astype(float),
+                   Scv=per_neuron(cv).reshape(N, 2, 2), Svv=per_neuron(vv).reshape(N, 2, 2),
+                   Scc=np.bincount(s, weights=np.sum(C * C, axis=1), minlength=N))
+
+    def corrections(self, M: np.ndarray, rho: float) -> np.ndarray:
+        """rho / n_r sum_list (c - M_r v) v^T = rho (Scv - M_r Svv) / n_r (eq. 38 / n_r)."""
+        return rho * (self.Scv - M @ self.Svv) / np.where(self.n_r > 0, self.n_r, 1.0)[:, None,
+                                                                                         None]
+
+    def mse(self, M: np.ndarray) -> float:
+        """Mean over samples of |c - M_s v|^2 [units^2]."""
+        tot = (np.sum(self.Scc) - 2.0 * np.einsum("nij,nij->", M, self.Scv)
+               + np.einsum("nij,njk,nik->", M, self.Svv, M))
+        return float(tot / max(self.n_r.sum(), 1.0))
+
+
+def mean_corrections(M: np.ndarray, V: np.ndarray, C: np.ndarray, s: np.ndarray,
+                     n_r: np.ndarray | None = None, rho: float = 0.08) -> np.ndarray:
+    """Per-neuron MEAN Widrow-Hoff correction dM'_r = rho / n_r sum_list (c - M_r v) v^T
+    (eq. 38 divided by n_r; empty neurons 0). (N, 2, 2).
+
+    SPEC §5: the thesis sums over the list AND puts n_r in the smoothing kernel k', counting
+    samples twice; we take the mean here and keep n_r in the kernel.
+    """
+    return ListMoments.of(np.asarray(V, float), np.asarray(C, float), s, len(M)).corrections(
+        M, rho)
+
+
+def _bgd_update(M, mom: ListMoments, lattice, sigma_m, rho, phi, lls) -> np.ndarray:
+    dM = mom.corrections(M, rho)
+    dMs, defined = smooth(lattice, mom.n_r, sigma_m, dM.reshape(len(M), 4), lls)
+    return M + phi * np.where(defined[:, None, None], dMs.reshape(-1, 2, 2), 0.0)  # eq. 40
+
+
+def bgd_step(M: np.ndarray, V: np.ndarray, C: np.ndarray, s: np.ndarray, n_r: np.ndarray,
+             lattice: Lattice, sigma_m: float | None, rho: float, phi: float,
+             lls: bool = True) -> np.ndarray:
+    """One batch gradient descent iteration: mean corrections, smoothed over the lattice with
+    k' (eq. 39; LLS or Nadaraya-Watson, bandwidth sigma', n_r in the kernel),
+    M_s += phi dM'_s (eq. 40). ``sigma_m`` 0/None: plain per-neuron batch gradient descent.
+    Returns the new M."""
+    mom = ListMoments.of(np.asarray(V, float), np.asarray(C, float), s, len(M))
+    return _bgd_update(M, mom, lattice, sigma_m, rho, phi, lls)
+
+
+def kmeans(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float, iterations: int):
+    """K-means / LBG with the SOM's winner rule: the batch map without neighbourhood (eq. 37).
+    Returns the final w."""
+    for _ in range(int(iterations)):
+        w, _, _ = batch_map_step(w, V, Lattice(len(w), 1), K, b, g, None, lls=False)
+    return w
+
+
+# ----------------------------------------------------------------------------------------------
+# estimator
+
+
+@dataclass
+class _Lat:
+    X: int
+    Y: int
+    K: int
+    b: float
+    g: float
+
+
+def _som_geometry(som_params) -> _Lat:
+    return _Lat(int(som_params.X), int(som_params.Y), int(som_params.K), float(som_params.b),
+                float(som_params.g))
+
+
+class BatchTrainer:
+    """Batch training of an ExtendedSOM from (v, c) samples (thesis §4.6).
+
+    Parameters: ``som_params`` (learning.som.SOMParams: lattice X, Y and winner rule K, b, g);
+    ``iterations`` batch-map iterations with neighbourhood ``sigma`` = (start, end) [lattice
+    units] on the schedule of eq. 25 (``kmeans=True``: no neighbourhood, K-means/LBG);
+    ``lls`` local linear smoothing (else Nadaraya-Watson) for both w and M;
+    ``bgd_iterations`` batch gradient descent iterations for M with bandwidth ``sigma_m`` =
+    (start, end), Widrow-Hoff rate ``rho`` and step ``phi`` (a number or a (start, end)
+    schedule); ``m_init_scale`` the spread [units/m, units/rad] of the small random initial M;
+    ``seed``. The map is trained first (``iterations``), then M with w fixed.
+
+    Learned: ``som_`` (the ExtendedSOM), ``w_``, ``M_``, ``history_`` (list of dicts per
+    iteration: phase, iteration, sigma, phi, qe [Q units], dw and dM (RMS change per neuron),
+    mse_c [units^2] the mean squared error of c = M_s v).
+    """
+
+    def __init__(self, som_params=None, iterations: int = 50, sigma=(0.8, 0.1345),
+                 lls: bool = True, bgd_iterations: int = 250, sigma_m=(0.6, 0.38),
+                 rho: float = 0.08, phi=0.07, kmeans: bool = False, m_init_scale: float = 0.1,
+                 seed: int = 0, verbose: bool = False):
+        self.som_params = som_params
+        self.iterations = iterations
+        self.sigma = sigma
+        self.lls = lls
+        self.bgd_iterations = bgd_iterations
+        self.sigma_m = sigma_m
+        self.rho = rho
+        self.phi = phi
+        self.kmeans = kmeans
+        self.m_init_scale = m_init_scale
+        self.seed = seed
+        self.verbose = verbose
+
+    # -- the array-level algorithm (no SOM object needed) ------------------------------------
+    def fit_arrays(self, V, C, X: int, Y: int, K: int, b: float, g: float, w=None, M=None,
+                   callback=None):
+        """Train on arrays; w/M None: Su's initialisation and small random M. ``callback(phase,
+        iteration, w, M)`` is called after every iteration. Sets w_, M_, history_."""
+        V, C = _check_samples(V, C)
+        lattice = Lattice(X, Y)
+        rng = np.random.default_rng(self.seed)
+        w = su_init(V, X, Y, b, g) if w is None else np.array(w, dtype=float)
+        if M is None:
+            M = self.m_init_scale * rng.standard_normal((X * Y, 2, 2))
+        M = np.array(M, dtype=float)
+        if w.shape != (X * Y, 2) or M.shape != (X * Y, 2, 2):
+            raise ValueError(f"w {w.shape} / M {M.shape} do not fit a {X}x{Y} lattice")
+        n_it, n_bgd = int(self.iterations), int(self.bgd_iterations)
+        if n_it < 0 or n_bgd < 0:
+            raise ValueError("iterations and bgd_iterations must be >= 0")
+        s0, s1 = (0.0, 0.0) if self.kmeans else _as_pair(self.sigma, "sigma")
+        sig = exp_schedule(s0, s1, n_it)
+        sig_m = exp_schedule(*_as_pair(self.sigma_m, "sigma_m"), n_bgd)
+        phis = exp_schedule(*_as_pair(self.phi, "phi"), n_bgd)
+        history = []
+        s = None
+        for it in range(n_it):
+            new, s, n_r = batch_map_step(w, V, lattice, K, b, g, sig[it], self.lls)
+            dw = float(np.sqrt(np.mean(np.sum((new - w) ** 2, axis=1))))
+            w = new
+            history.append({"phase": "map", "iteration": it, "sigma": float(sig[it]),
+                            "phi": None, "qe": quantisation_error(w, V, s, b, g), "dw": dw,
+                            "dM": 0.0, "mse_c": None})
+            self._report(history[-1])
+            if callback:
+                callback("map", it, w, M)
+        s, n_r, _ = assign(w, V, K, b, g)  # w is fixed from here on: the lists are too
+        qe = quantisation_error(w, V, s, b, g)
+        mom = ListMoments.of(V, C, s, len(w))
+        for it in range(n_bgd):
+            new = _bgd_update(M, mom, lattice, sig_m[it], self.rho, phis[it], self.lls)
+            if not np.all(np.isfinite(new)) or np.abs(new).max() > 1e12:
+                raise ValueError(f"batch gradient descent diverged at iteration {it} (rho "
+                                 f"{self.rho}, phi {phis[it]:g}): use a smaller rho or phi")
+            dM = float(np.sqrt(np.mean(np.sum((new - M) ** 2, axis=(1, 2)))))
+            M = new
+            history.append({"phase": "bgd", "iteration": it, "sigma": float(sig_m[it]),
+                            "phi": float(phis[it]), "qe": qe, "dw": 0.0, "dM": dM,
+                            "mse_c": mom.mse(M)})
+            self._report(history[-1])
+            if callback:
+                callback("bgd", it, w, M)
+        self.w_, self.M_, self.history_ = w, M, history
+        return self
+
+    def _report(self, rec: dict) -> None:
+        if self.verbose:
+            extra = "" if rec["mse_c"] is None else f"  mse_c {rec['mse_c']:.3f}"
+            print(f"{rec['phase']:>3} {rec['iteration']:4d}  sigma {rec['sigma']:.4f}  "
+                  f"qe {rec['qe']:.5f}  |dw| {rec['dw']:.2e}  |dM| {rec['dM']:.2e}{extra}",
+                  flush=True)
+
+    # -- estimator API -----------------------------------------------------------------------
+    def fit(self, V, C, som=None, callback=None) -> BatchTrainer:
+        """Train an ExtendedSOM on samples V (n, 2) [m, rad], C (n, 2) [units]. ``som`` None:
+        a new ExtendedSOM(som_params, seed) with Su's initialisation of w and its small random
+        M (uniform in +-SOMParams.m_init_scale); otherwise continue from that SOM's w_ and M_
+        (updated in place). The online time step ``t_`` is left as it was. Sets ``som_``."""
+        from .som import ExtendedSOM
+
+        if som is None:
+            if self.som_params is None:
+                raise ValueError("BatchTrainer needs som_params or an existing som")
+            som = ExtendedSOM(self.som_params, seed=self.seed)
+            w0 = None
+        else:
+            w0 = som.w_
+        geo = _som_geometry(som.params)
+        self.fit_arrays(V, C, geo.X, geo.Y, geo.K, geo.b, geo.g, w0, som.M_, callback)
+        som.w_ = self.w_
+        som.M_ = self.M_
+        self.som_ = som
+        return self
+
+
+def _check_samples(V, C) -> tuple[np.ndarray, np.ndarray]:
+    V = np.asarray(V, dtype=float)
+    C = np.asarray(C, dtype=float)
+    if V.ndim != 2 or V.shape[1] != 2 or C.shape != V.shape:
+        raise ValueError(f"samples: V {V.shape} and C {C.shape} must both be (n, 2)")
+    if len(V) < 4:
+        raise ValueError(f"batch training needs at least 4 samples, got {len(V)}")
+    bad = ~np.isfinite(V).all(axis=1) | ~np.isfinite(C).all(axis=1)
+    if bad.any():
+        raise ValueError(f"samples: {int(bad.sum())} rows contain NaN or infinity "
+                         f"(first row {int(np.argmax(bad))})")
+    return V, C

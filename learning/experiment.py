@@ -1,0 +1,418 @@
+"""The experiment protocol of §5.1.2 (SPEC §6): learn while homing, evaluate every so often.
+
+One run: a simulated robot learns for ``steps`` control steps of ``t`` seconds, homing on random
+targets drawn in a ``square`` x ``square`` m area centred on the robot (open world; in a bounded
+world anywhere free), a new target whenever the controller outputs [0, 0] or the target's step
+cap runs out; every ``eval_every`` steps (and at step 0) learning is
+frozen and the robot, placed at the start pose, is sent to the same fixed evaluation targets in
+turn (:func:`learning.metrics.evaluate`). Runs go to parallel processes; every run writes its
+curve after each evaluation, so an interrupted experiment keeps what it measured.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import signal
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from khepera import __version__
+from khepera.params import RobotParams
+
+from .controllers import AprioriController
+from .fusion import Fusion
+from .metrics import evaluate, step_cap
+from .som import ExtendedSOM, SOMParams
+
+
+@dataclass
+class Case:
+    """One experiment: what learns, where, and what the thesis reported for it.
+
+    som: SOMParams overrides. controller: "som" or "apriori". t [s]: step time. world: "open",
+    "arena" or a TOML path. square [m]: side of the (open-world) target square centred on the
+    start. n_eval / eval_seed: the fixed evaluation targets (the same for every run and case).
+    cap_base, cap_per_m: per-target step cap = cap_base + cap_per_m * distance.
+    pretrain: None, "kmeans" (5.4) or "lls" (5.5): motor babbling of ``babble_samples`` then
+    batch training with ``batch`` (BatchTrainer keyword arguments) before online learning.
+    batch_every: 5.6, batch-train on the last ``batch_every`` samples collected while homing.
+    fusion: None or Fusion keyword arguments (chapter 6: homing + Braitenberg avoidance).
+    clearance [m]: arena targets keep this distance from obstacles. thesis: reported figures.
+    """
+
+    name: str
+    description: str
+    som: dict = field(default_factory=dict)
+    controller: str = "som"
+    t: float = 1.024
+    world: str = "open"
+    square: float = 5.0
+    n_eval: int = 50
+    eval_seed: int = 2026
+    cap_base: int = 100
+    cap_per_m: float = 100.0
+    pretrain: str | None = None
+    babble_samples: int = 1681
+    batch: dict = field(default_factory=dict)
+    batch_every: int | None = None
+    fusion: dict | None = None
+    clearance: float = 0.08
+    thesis: dict | None = None
+
+    def som_params(self, t_max: int | None = None) -> SOMParams:
+        kw = dict(self.som)
+        if t_max is not None and "t_max" not in kw:
+            kw["t_max"] = t_max
+        return SOMParams(**kw)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+# -- --set PARAM=VALUE ------------------------------------------------------------------------
+
+def _parse_value(text: str):
+    low = text.strip().lower()
+    if low in ("none", "null"):
+        return None
+    if low in ("true", "false"):
+        return low == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text.strip()
+
+
+def apply_settings(case: Case, items: list[str]) -> Case:
+    """Apply ``--set`` items: a SOMParams field (``rho=0.1``), a Case field (``t=0.256``), or
+    ``batch.KEY=VALUE`` / ``fusion.KEY=VALUE``. One-line ValueError for anything else."""
+    som, batch = dict(case.som), dict(case.batch)
+    fusion = None if case.fusion is None else dict(case.fusion)
+    changes: dict = {}
+    som_fields = {f.name for f in dataclasses.fields(SOMParams)}
+    case_fields = {f.name for f in dataclasses.fields(Case)} - {"name", "som", "batch", "fusion",
+                                                               "thesis", "description"}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--set {item!r}: expected PARAM=VALUE")
+        value = _parse_value(text)
+        if key.startswith("batch."):
+            batch[key[6:]] = value
+        elif key.startswith("fusion."):
+            fusion = fusion if fusion is not None else {}
+            fusion[key[7:]] = value
+        elif key == "fusion" and value in (None, False):
+            fusion = None
+        elif key in som_fields:
+            som[key] = value
+        elif key in case_fields:
+            changes[key] = value
+        else:
+            raise ValueError(f"--set {item!r}: unknown parameter {key!r}")
+    new = dataclasses.replace(case, som=som, batch=batch, fusion=fusion, **changes)
+    if new.controller == "som":
+        new.som_params()  # validates; raises a one-line ValueError
+    return new
+
+
+# -- targets ----------------------------------------------------------------------------------
+
+def eval_targets(case: Case, sim) -> np.ndarray:
+    """The fixed evaluation targets (n_eval x 2, metres): uniform in the square centred on the
+    start (open world), or free points of the arena; drawn from ``eval_seed`` only."""
+    rng = np.random.default_rng(case.eval_seed)
+    return np.array([_draw_target(case, sim, rng) for _ in range(case.n_eval)])
+
+
+def _draw_target(case: Case, sim, rng, around=(0.0, 0.0)) -> tuple[float, float]:
+    """A random target: uniform in the square centred on ``around`` (open world), or a free
+    point of a bounded world."""
+    if sim.bounds is None:
+        half = case.square / 2
+        return (float(around[0] + rng.uniform(-half, half)),
+                float(around[1] + rng.uniform(-half, half)))
+    return tuple(sim.free_point(rng, clearance=case.clearance))
+
+
+# -- one run ------------------------------------------------------------------------------------
+
+@dataclass
+class RunConfig:
+    case: Case
+    run: int
+    seed: int
+    steps: int
+    eval_every: int
+    physics: str
+    robot: dict
+    out: str | None
+    snapshot_steps: tuple = ()
+
+
+def _atomic_json(path: Path, obj) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1))
+    os.replace(tmp, path)
+
+
+def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> dict:
+    """One run of a case: returns (and writes, if ``cfg.out``) its curve and counters."""
+    from khepera.sim import Simulation  # import here: workers build their own world
+
+    case = cfg.case
+    run_seed = int(np.random.SeedSequence([cfg.seed, cfg.run]).generate_state(1)[0])
+    rng = np.random.default_rng(run_seed)
+    params = RobotParams(**cfg.robot)
+    t0 = time.perf_counter()
+    record: dict = {"run": cfg.run, "seed": run_seed, "curve": {
+        "step": [], "mpe_m": [], "msd_steps_per_m": [], "capped": [], "eval_contact_steps": []},
+        "learning": {}}
+    out = Path(cfg.out) if cfg.out else None
+    with Simulation(world=case.world, physics=cfg.physics, params=params, seed=run_seed) as sim:
+        robot, sensors = sim.robot, sim.sensors
+        start_pose = tuple(robot.pose)
+        targets = eval_targets(case, sim)
+        fuse = Fusion(**case.fusion) if case.fusion is not None else None
+        som = None
+        if case.controller == "apriori":
+            ctrl = AprioriController(dt=case.t, cmin=case.som.get("cmin", -20),
+                                     cmax=case.som.get("cmax", 20))
+            command = ctrl.command
+        else:
+            som = ExtendedSOM(case.som_params(t_max=None), seed=run_seed)
+            if case.pretrain:
+                som = _pretrain(case, som, sim, rng)
+            command = som.command
+        snapshots: dict[int, np.ndarray] = {}
+        counters = {"targets_reached": 0, "targets_capped": 0, "zero_command_targets": 0,
+                    "contact_steps": 0, "blocked_steps": 0}
+        batch_V: list = []
+        batch_C: list = []
+        target = _draw_target(case, sim, rng, robot.pose[:2])
+        leg_steps, leg_cap = 0, step_cap(_dist(robot.pose, target), case.cap_base, case.cap_per_m)
+        step = 0
+        while True:
+            if step % cfg.eval_every == 0 or step == cfg.steps:
+                if som is not None and (step in cfg.snapshot_steps or step == cfg.steps):
+                    snapshots[step] = som.w_.copy()
+                if not record["curve"]["step"] or record["curve"]["step"][-1] != step:
+                    pose = robot.pose
+                    ev = evaluate(sim, command, targets, case.t, start_pose, case.cap_base,
+                                  case.cap_per_m, fuse)
+                    robot.place(*pose)
+                    c = record["curve"]
+                    c["step"].append(step)
+                    c["mpe_m"].append(ev.mpe_m)
+                    c["msd_steps_per_m"].append(ev.msd_steps_per_m)
+                    c["capped"].append(ev.capped)
+                    c["eval_contact_steps"].append(ev.contact_steps)
+                    record["learning"] = dict(counters, steps=step)
+                    record["wall_time_s"] = time.perf_counter() - t0
+                    if out is not None:
+                        _atomic_json(out / "runs" / f"run_{cfg.run}.json", record)
+            if step >= cfg.steps:
+                break
+            # -- one learning step (split brain: act, observe, learn) --------------------------
+            u = sensors.target_vector(target)
+            c = command(u)
+            if (c[0] == 0 and c[1] == 0) or leg_steps >= leg_cap:
+                if leg_steps == 0:
+                    counters["zero_command_targets"] += 1
+                elif leg_steps >= leg_cap:
+                    counters["targets_capped"] += 1
+                else:
+                    counters["targets_reached"] += 1
+                target = _draw_target(case, sim, rng, robot.pose[:2])
+                leg_steps = 0
+                leg_cap = step_cap(_dist(robot.pose, target), case.cap_base, case.cap_per_m)
+                if c[0] == 0 and c[1] == 0:
+                    # the robot stood still for this step: it counts, so a map that outputs
+                    # [0, 0] everywhere cannot stall the run
+                    step += 1
+                    if progress:
+                        progress(1)
+                continue
+            if fuse is not None:
+                c = fuse(c, robot.read_proximity())
+            sensors.begin_step()
+            robot.drive(c[0], c[1], case.t)
+            v = sensors.displacement()
+            counters["contact_steps"] += bool(robot.in_contact)
+            counters["blocked_steps"] += bool(robot.blocked)
+            leg_steps += 1
+            step += 1
+            if som is not None:
+                if case.batch_every:
+                    batch_V.append(v)
+                    batch_C.append(c)
+                    if len(batch_V) >= case.batch_every:
+                        som = _batch_update(case, som, np.array(batch_V), np.array(batch_C))
+                        command = som.command
+                        batch_V, batch_C = [], []
+                else:
+                    som.learn(v, c)
+            if progress:
+                progress(1)
+        record["learning"] = dict(counters, steps=step)
+        record["wall_time_s"] = time.perf_counter() - t0
+        if out is not None:
+            _atomic_json(out / "runs" / f"run_{cfg.run}.json", record)
+            if som is not None:
+                from .model_io import save_model
+                save_model(out / "models" / f"run_{cfg.run}.h5", som,
+                           extra_attrs={"case": case.name, "run": cfg.run, "seed": run_seed})
+                np.savez_compressed(out / "runs" / f"run_{cfg.run}_lattice.npz",
+                                    steps=np.array(sorted(snapshots)),
+                                    w=np.array([snapshots[s] for s in sorted(snapshots)]))
+    return record
+
+
+def _dist(pose, target) -> float:
+    return math.hypot(target[0] - pose[0], target[1] - pose[1])
+
+
+def _pretrain(case: Case, som: ExtendedSOM, sim, rng) -> ExtendedSOM:
+    """Motor babbling then batch training (cases 5.4, 5.5)."""
+    from .babbling import babble
+    from .batch import BatchTrainer
+
+    p = som.params
+    V, C = babble(sim.robot, sim.sensors, case.babble_samples, rng, p.cmin, p.cmax, case.t)
+    kw = dict(case.batch)
+    kw.setdefault("kmeans", case.pretrain == "kmeans")
+    trainer = BatchTrainer(p, seed=int(rng.integers(2**31)), **kw).fit(V, C)
+    return trainer.som_
+
+
+def _batch_update(case: Case, som: ExtendedSOM, V: np.ndarray, C: np.ndarray) -> ExtendedSOM:
+    """Case 5.6: batch training on the samples collected while homing, from the current map."""
+    from .batch import BatchTrainer
+
+    trainer = BatchTrainer(som.params, **case.batch).fit(V, C, som=som)
+    return trainer.som_
+
+
+# -- many runs in parallel ----------------------------------------------------------------------
+
+def _worker_init(queue) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    global _QUEUE
+    _QUEUE = queue
+
+
+_QUEUE = None
+
+
+def _worker(cfg: RunConfig) -> dict:
+    pending = [0]
+
+    def progress(n: int) -> None:
+        pending[0] += n
+        if pending[0] >= 500:
+            _QUEUE.put(pending[0])
+            pending[0] = 0
+
+    rec = run_one(cfg, progress if _QUEUE is not None else None)
+    if _QUEUE is not None and pending[0]:
+        _QUEUE.put(pending[0])
+    return rec
+
+
+def run_case(case: Case, runs: int, steps: int, eval_every: int, seed: int, physics: str,
+             robot: RobotParams, out: Path, jobs: int | None = None, progress_bar: bool = True,
+             snapshot_steps: tuple = ()) -> dict:
+    """Run ``runs`` runs of ``case`` in parallel processes; write and return results.json."""
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "runs").mkdir(exist_ok=True)
+    (out / "models").mkdir(exist_ok=True)
+    cfgs = [RunConfig(case, k, seed, steps, eval_every, physics, robot.to_dict(), str(out),
+                      tuple(snapshot_steps)) for k in range(runs)]
+    jobs = max(1, min(runs, jobs or os.cpu_count() or 1))
+    ctx = mp.get_context("fork")
+    queue = ctx.Queue()
+    bar = None
+    if progress_bar:
+        from tqdm import tqdm
+        bar = tqdm(total=runs * steps, unit="step", desc=f"case {case.name}", smoothing=0.1)
+    records: dict[int, dict] = {}
+    interrupted = False
+    t0 = time.perf_counter()
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
+                               initargs=(queue,))
+    try:
+        futures = {pool.submit(_worker, cfg): cfg.run for cfg in cfgs}
+        remaining = set(futures)
+        while remaining:
+            done, remaining = wait(remaining, timeout=0.25, return_when=FIRST_COMPLETED)
+            _drain(queue, bar)
+            for f in done:
+                records[futures[f]] = f.result()
+        _drain(queue, bar)
+    except KeyboardInterrupt:
+        interrupted = True
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+    finally:
+        pool.shutdown(wait=not interrupted, cancel_futures=True)
+        if bar is not None:
+            bar.close()
+    # runs that did not finish still left their curve up to their last evaluation
+    for k in range(runs):
+        if k not in records:
+            path = out / "runs" / f"run_{k}.json"
+            if path.exists():
+                rec = json.loads(path.read_text())
+                rec["incomplete"] = True
+                records[k] = rec
+    results = summarise(case, [records[k] for k in sorted(records)], dict(
+        n_runs=runs, steps=steps, eval_every=eval_every, seed=seed, physics=physics,
+        robot=robot.to_dict()), interrupted, time.perf_counter() - t0)
+    _atomic_json(out / "results.json", results)
+    return results
+
+
+def _drain(queue, bar) -> None:
+    import queue as _q
+    while True:
+        try:
+            n = queue.get_nowait()
+        except _q.Empty:
+            return
+        if bar is not None:
+            bar.update(n)
+
+
+def summarise(case: Case, records: list[dict], run_params: dict, interrupted: bool = False,
+              wall_time_s: float | None = None) -> dict:
+    """results.json: parameters, per-run curves, and the mean over runs at the last
+    evaluation that every run reached."""
+    som = dataclasses.asdict(case.som_params()) if case.controller == "som" else None
+    summary: dict = {"runs_completed": sum(not r.get("incomplete") for r in records)}
+    if records:
+        last = min(r["curve"]["step"][-1] for r in records if r["curve"]["step"])
+        at = [r["curve"]["step"].index(last) for r in records]
+        mpe = np.array([r["curve"]["mpe_m"][i] for r, i in zip(records, at, strict=True)])
+        msd = np.array([r["curve"]["msd_steps_per_m"][i]
+                        for r, i in zip(records, at, strict=True)])
+        capped = [r["curve"]["capped"][i] for r, i in zip(records, at, strict=True)]
+        summary.update(step=last, mpe_m=float(mpe.mean()), mpe_m_std=float(mpe.std()),
+                       msd_steps_per_m=float(msd.mean()), msd_steps_per_m_std=float(msd.std()),
+                       capped_targets=int(sum(capped)))
+    return {"case": case.name, "description": case.description, "version": __version__,
+            "case_parameters": case.to_dict(), "som_parameters": som, **run_params,
+            "thesis": case.thesis, "interrupted": interrupted, "wall_time_s": wall_time_s,
+            "runs": records, "summary": summary}

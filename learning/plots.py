@@ -1,0 +1,81 @@
+"""Figures of the experiments: learning curves and the lattice (thesis Figs. 14-25).
+
+Matplotlib with the Agg backend: nothing here needs a display.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def plot_curves(results: dict, path: Path) -> Path:
+    """MPE and MSD against time step: mean over runs, min-max band, the thesis' value dashed."""
+    runs = [r for r in results["runs"] if r["curve"]["step"]]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    n = min(len(r["curve"]["step"]) for r in runs) if runs else 0
+    thesis = results.get("thesis") or {}
+    for ax, key, label, unit in ((axes[0], "mpe_m", "MPE", "m"),
+                                 (axes[1], "msd_steps_per_m", "MSD", "steps / m")):
+        if n:
+            steps = np.array(runs[0]["curve"]["step"][:n])
+            y = np.array([r["curve"][key][:n] for r in runs], dtype=float)
+            for row in y:
+                ax.plot(steps, row, color="0.7", lw=0.8)
+            ax.plot(steps, np.nanmean(y, axis=0), "o-", color="C0", lw=2,
+                    label=f"mean of {len(runs)} runs")
+            ax.fill_between(steps, np.nanmin(y, axis=0), np.nanmax(y, axis=0), color="C0",
+                            alpha=0.15, label="min-max")
+        if key in thesis:
+            ax.axhline(thesis[key], ls="--", color="C3", label=f"thesis {thesis[key]:g}")
+        ax.set_xlabel("time step")
+        ax.set_ylabel(f"{label} [{unit}]")
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"case {results['case']}: {results['description']}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _grid_lines(ax, P: np.ndarray, X: int, Y: int, **kw) -> None:
+    G = P.reshape(X, Y, 2)
+    for i in range(X):
+        ax.plot(G[i, :, 0], G[i, :, 1], **kw)
+    for j in range(Y):
+        ax.plot(G[:, j, 0], G[:, j, 1], **kw)
+
+
+def plot_lattice(steps, W: np.ndarray, X: int, Y: int, path: Path, title: str = "") -> Path:
+    """The lattice w_r at several steps, in the (x, y) plane (x = d cos a, y = d sin a, as in
+    Figs. 18-24) and in the (d, a) plane. W: (n_snapshots, N, 2)."""
+    steps = list(steps)
+    k = len(steps)
+    fig, axes = plt.subplots(2, k, figsize=(3.2 * k, 6.4), squeeze=False)
+    for col, (step, w) in enumerate(zip(steps, W, strict=True)):
+        xy = np.stack([w[:, 0] * np.cos(w[:, 1]), w[:, 0] * np.sin(w[:, 1])], axis=1)
+        ax = axes[0, col]
+        _grid_lines(ax, xy, X, Y, color="C0", lw=0.6)
+        ax.plot(xy[:, 0], xy[:, 1], ".", color="C3", ms=3)
+        ax.set_aspect("equal")
+        ax.set_title(f"step {step}", fontsize=9)
+        ax.set_xlabel("x [m]")
+        ax = axes[1, col]
+        _grid_lines(ax, w, X, Y, color="C0", lw=0.6)
+        ax.plot(w[:, 0], w[:, 1], ".", color="C3", ms=3)
+        ax.set_xlabel("d [m]")
+        if col == 0:
+            axes[0, 0].set_ylabel("y [m]")
+            ax.set_ylabel("a [rad]")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

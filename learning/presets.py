@@ -1,0 +1,45 @@
+"""The experiments of the thesis (chapter 5, 6) and this project's improved presets.
+
+A case is a :class:`learning.experiment.Case`: SOM parameters (SPEC §6 table; everything not
+listed keeps the :class:`learning.som.SOMParams` defaults, which are case 5.3), the controller,
+the world and step time, optional pre-training and fusion, and the thesis' reported figures.
+"""
+
+from __future__ import annotations
+
+from .experiment import Case
+
+# 5.2 / 5.3: online learning, K=15 b=1 g=0.1 c in [-20, 20]; N=15x15 Dmax=0.02 a in [-3, 3];
+# eta 1->0.2, eta' 1->0.2, rho=0.08 (5.3 adds sigma 1.2->0.1345, sigma' 0.6->0.38).
+_ONLINE = dict(X=15, Y=15, K=15, b=1.0, g=0.1, cmin=-20, cmax=20, d_max=0.02, a_min=-3.0,
+               a_max=3.0, eta0=1.0, eta1=0.2, eta_m0=1.0, eta_m1=0.2, rho=0.08, m_rule="lms")
+_SINGLE = dict(_ONLINE, sigma0=None, sigma_m0=None, output="simple")
+_NEIGHBOUR = dict(_ONLINE, sigma0=1.2, sigma1=0.1345, sigma_m0=0.6, sigma_m1=0.38,
+                  output="general")
+
+CASES: dict[str, Case] = {}
+
+
+def _add(case: Case) -> None:
+    CASES[case.name] = case
+
+
+_add(Case("5.2", "online learning, single-neuron update (thesis parameters)", som=_SINGLE,
+          thesis={"mpe_m": 0.006, "msd_steps_per_m": 35, "stable_after": 80000}))
+_add(Case("5.3", "online learning, neighbourhood update (thesis parameters)", som=_NEIGHBOUR,
+          thesis={"mpe_m": 0.004, "msd_steps_per_m": 35, "stable_after": 40000}))
+_add(Case("apriori", "analytic inverse kinematics of the nominal robot (SPEC §7), no learning",
+          controller="apriori"))
+
+# -- remedies and presets beyond the thesis ------------------------------------------------------
+# Plain Widrow-Hoff (eq. 29) on raw [m, rad] inputs barely learns the distance column of M: its
+# step scales with d^2 ~ 1e-2 (SPEC §4). Normalised LMS on scaled inputs fixes the conditioning;
+# stopping within 3 mm keeps the robot from spinning on the spot next to the target, whose
+# meaningless near-zero chords otherwise corrupt the large-angle neurons.
+_REMEDY = dict(m_rule="nlms", stop_distance=0.003)
+_add(Case("5.2-nlms", "5.2 with normalised LMS and a 3 mm stop (the remedy)",
+          som=dict(_SINGLE, **_REMEDY),
+          thesis={"mpe_m": 0.006, "msd_steps_per_m": 35, "stable_after": 80000}))
+_add(Case("5.3-nlms", "5.3 with normalised LMS and a 3 mm stop (the remedy)",
+          som=dict(_NEIGHBOUR, **_REMEDY),
+          thesis={"mpe_m": 0.004, "msd_steps_per_m": 35, "stable_after": 40000}))

@@ -1,0 +1,369 @@
+"""The extended Self-Organizing Map of thesis §4.2-4.3 (SPEC §3-4).
+
+Neuron r of an X x Y lattice (index r = i*Y + j, i over distance, j over angle; see
+:mod:`learning.lattice`) holds w_r = [d_r, a_r] (m, rad) and a 2 x 2 matrix M_r (speed units per
+m and per rad). The map turns a target u = [d, a] into a wheel command c = [cL, cR] and learns
+online from the displacement v that each executed command produced ("split brain" loop):
+
+    c = som.command(u); robot executes c for one step; v observed; som.learn(v, c)
+
+The defaults of :class:`SOMParams` are the thesis' (test case 5.3). Options that depart from
+it, each off by default: ``m_rule`` "nlms" / "scaled" (conditioning of eq. 29, SPEC §4),
+``stop_distance`` (say "arrived" within a few mm instead of spinning on the spot near the
+target), ``min_displacement`` (learn nothing from near-zero chords), ``far_rule`` "face".
+Choices where the thesis is open: samples with c = [0, 0] are not learned and do not advance
+t; the angle difference in eq. 24 is not wrapped; M starts uniform in +-m_init_scale (5 units
+per m or rad: enough for the untrained map to move the robot, so that it has samples to learn).
+"""
+
+from __future__ import annotations
+
+import copy as _copy
+import math
+from dataclasses import asdict, dataclass, fields, replace
+
+import numpy as np
+
+from .lattice import Lattice
+from .online import M_RULES, m_preconditioner, update_M, update_w
+from .schedules import ExponentialSchedule
+
+OUTPUTS = ("general", "simple")
+FAR_RULES = ("faithful", "face")
+_TWO_PI = 2.0 * math.pi
+
+
+@dataclass
+class SOMParams:
+    """Every parameter of §4.2/4.3; defaults are test case 5.3 (online, neighbourhood update).
+
+    X, Y: lattice size (distance x angle). K: neurons pre-selected by angle (eq. 9);
+    b, g: weights of distance and angle in Q (eq. 11). cmin, cmax: command range [units].
+    d_max [m], a_min, a_max [rad]: span of the ordered initialisation (eqs. 19-23).
+    eta0 -> eta1, eta_m0 -> eta_m1: learning rates of w and M (eq. 25). sigma0 -> sigma1,
+    sigma_m0 -> sigma_m1: neighbourhood widths [lattice units] of the w and M updates (eq. 15);
+    sigma0 / sigma_m0 None = single-neuron update (eq. 26). rho: Widrow-Hoff rate (eq. 29).
+    t_max: steps over which the schedules decay. output: "general" (eq. 13) or "simple" (eq. 4);
+    output_sigma: bandwidth of the general output, None = the current sigma'.
+    m_rule: "lms" (eq. 29, faithful), "scaled" or "nlms" (see :mod:`learning.online`);
+    d_scale [m]: distance scale of those remedies; nlms_eps: their regulariser.
+    m_init_scale: M starts uniform in [-m_init_scale, m_init_scale] [units per m or rad].
+    skip_zero_command: learn() ignores samples with c = [0, 0] (the robot did not move).
+    min_displacement [m]: learn() ignores samples with chord v_d below it (0 = learn all,
+    faithful); a near-pure spin has a chord of ~0 whose angle is meaningless.
+    far_rule: what replaces u when M u is out of range. "faithful": w_s (eqs. 12, 16), the
+    largest move the map knows with chord angle ~a; since the heading turns by twice the chord
+    angle, a far target then swings from a to ~-a every step (zigzag). "face": the winner s'
+    of [d, a/2] and w_s' in place of u: the chord aims at a/2, the robot turns by ~a and
+    faces the target after the step.
+    stop_distance [m]: command() returns (0, 0) for d < stop_distance (0 = faithful: only
+    when the rounded output is zero).
+    """
+
+    X: int = 15
+    Y: int = 15
+    K: int = 15
+    b: float = 1.0
+    g: float = 0.1
+    cmin: int = -20
+    cmax: int = 20
+    d_max: float = 0.02
+    a_min: float = -3.0
+    a_max: float = 3.0
+    eta0: float = 1.0
+    eta1: float = 0.2
+    eta_m0: float = 1.0
+    eta_m1: float = 0.2
+    sigma0: float | None = 1.2
+    sigma1: float = 0.1345
+    sigma_m0: float | None = 0.6
+    sigma_m1: float = 0.38
+    rho: float = 0.08
+    t_max: int = 100000
+    output: str = "general"
+    output_sigma: float | None = None
+    m_rule: str = "lms"
+    d_scale: float = 0.1
+    nlms_eps: float = 1e-6
+    m_init_scale: float = 5.0
+    skip_zero_command: bool = True
+    min_displacement: float = 0.0
+    far_rule: str = "faithful"
+    stop_distance: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise a one-line ValueError naming the first parameter out of range."""
+        def bad(name, why):
+            raise ValueError(f"SOM parameter {name}={getattr(self, name)!r} {why}")
+
+        for name in ("X", "Y", "K", "t_max"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+                bad(name, "must be an integer >= 1")
+        if self.K > self.X * self.Y:
+            bad("K", f"must be <= X*Y = {self.X * self.Y}")
+        for name in ("cmin", "cmax"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer):
+                bad(name, "must be an integer speed")
+        if self.cmin >= self.cmax:
+            bad("cmin", f"must be < cmax={self.cmax}")
+        positive = ["b", "d_max", "eta0", "eta1", "eta_m0", "eta_m1", "rho", "d_scale",
+                    "nlms_eps"]
+        positive += [n for n, o in (("sigma1", "sigma0"), ("sigma_m1", "sigma_m0"))
+                     if getattr(self, o) is not None]
+        positive += [n for n in ("sigma0", "sigma_m0", "output_sigma")
+                     if getattr(self, n) is not None]
+        for name in positive:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not (
+                    math.isfinite(v) and v > 0):
+                bad(name, "must be a positive number")
+        for name in ("g", "m_init_scale", "a_min", "a_max", "min_displacement",
+                     "stop_distance"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                bad(name, "must be a finite number")
+        if self.g < 0:
+            bad("g", "must be >= 0")
+        if self.m_init_scale < 0:
+            bad("m_init_scale", "must be >= 0")
+        if self.min_displacement < 0:
+            bad("min_displacement", "must be >= 0 [m]")
+        if self.stop_distance < 0:
+            bad("stop_distance", "must be >= 0 [m]")
+        if self.far_rule not in FAR_RULES:
+            bad("far_rule", f"must be one of {', '.join(FAR_RULES)}")
+        if not (-math.pi <= self.a_min < self.a_max <= math.pi):
+            bad("a_min", f"must satisfy -pi <= a_min < a_max={self.a_max!r} <= pi")
+        if self.output not in OUTPUTS:
+            bad("output", f"must be one of {', '.join(OUTPUTS)}")
+        if self.m_rule not in M_RULES:
+            bad("m_rule", f"must be one of {', '.join(M_RULES)}")
+        if not isinstance(self.skip_zero_command, bool | np.bool_):
+            bad("skip_zero_command", "must be true or false")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SOMParams:
+        """Build from a dict; unknown keys raise ValueError naming them."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"unknown SOM parameter(s): {', '.join(unknown)}")
+        return cls(**d)
+
+
+def parse_som_overrides(items, base: SOMParams | None = None) -> SOMParams:
+    """Apply ``PARAM=VALUE`` strings (``--set`` on a command line) to ``base``.
+
+    Values parse by the field's type; ``none`` / ``null`` gives None where a field allows it
+    (e.g. ``sigma0=none`` for single-neuron update); booleans take true/false/1/0.
+    Raises ValueError with a one-line message naming the item.
+    """
+    base = base or SOMParams()
+    kinds = {f.name: str(f.type) for f in fields(SOMParams)}
+    changes: dict[str, object] = {}
+    for item in items:
+        key, sep, text = str(item).partition("=")
+        key, text = key.strip(), text.strip()
+        if not sep or not key:
+            raise ValueError(f"--set {item!r}: expected PARAM=VALUE")
+        if key not in kinds:
+            raise ValueError(f"--set {item!r}: unknown SOM parameter {key!r} (known: "
+                             f"{', '.join(kinds)})")
+        kind = kinds[key]
+        try:
+            if text.lower() in ("none", "null") and "None" in kind:
+                value = None
+            elif kind.startswith("bool"):
+                if text.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError
+                value = text.lower() in ("true", "1")
+            elif kind.startswith("int"):
+                value = int(float(text))
+                if float(text) != value:
+                    raise ValueError
+            elif kind.startswith("float"):
+                value = float(text)
+            else:
+                value = text
+        except ValueError:
+            raise ValueError(f"--set {item!r}: {text!r} is not a valid {kind}") from None
+        changes[key] = value
+    try:
+        return replace(base, **changes)
+    except ValueError as exc:
+        raise ValueError(f"--set: {exc}") from None
+
+
+class ExtendedSOM:
+    """The extended SOM: winner rule, outputs, ordered init and online learning.
+
+    Learned state: ``w_`` (N, 2) [m, rad], ``M_`` (N, 2, 2) [units/m, units/rad], ``t_`` the
+    number of samples learned so far (the schedules' time step). The schedules and the M rule
+    are built from ``params`` at construction: make a new map to change those parameters.
+    """
+
+    def __init__(self, params: SOMParams | None = None, seed: int | None = 0):
+        self.params = p = params if params is not None else SOMParams()
+        p.validate()
+        self.lattice = Lattice(p.X, p.Y)
+        self._half_neg_d2 = -0.5 * self.lattice.dist2  # for eq. 14
+        self.eta = ExponentialSchedule(p.eta0, p.eta1, p.t_max)
+        self.eta_m = ExponentialSchedule(p.eta_m0, p.eta_m1, p.t_max)
+        self.sigma = None if p.sigma0 is None else ExponentialSchedule(p.sigma0, p.sigma1, p.t_max)
+        self.sigma_m = (None if p.sigma_m0 is None
+                        else ExponentialSchedule(p.sigma_m0, p.sigma_m1, p.t_max))
+        self._P = m_preconditioner(p.m_rule, p.d_scale)
+        rng = np.random.default_rng(seed)
+        self.w_ = self.ordered_init(p)
+        self.M_ = rng.uniform(-p.m_init_scale, p.m_init_scale, size=(self.lattice.n, 2, 2))
+        self.t_ = 0
+        self._rates_cache: tuple = (None, None)
+
+    # -- initialisation -------------------------------------------------------------------
+    @staticmethod
+    def ordered_init(p: SOMParams) -> np.ndarray:
+        """Ordered w (eqs. 19-23): corners [0, a_min], [0, a_max], [d_max, a_min],
+        [d_max, a_max], the rest by bilinear interpolation, i.e. a regular grid."""
+        fi = np.arange(p.X) / (p.X - 1) if p.X > 1 else np.zeros(1)
+        fj = np.arange(p.Y) / (p.Y - 1) if p.Y > 1 else np.zeros(1)
+        d = np.repeat(fi * p.d_max, p.Y)  # eqs. 21-22 along i
+        a = np.tile(p.a_min + fj * (p.a_max - p.a_min), p.X)  # eqs. 19-20, 23 along j
+        return np.stack([d, a], axis=1)
+
+    @classmethod
+    def from_state(cls, params: SOMParams, w: np.ndarray, M: np.ndarray, t: int) -> ExtendedSOM:
+        """A map with the given learned state (used by model loading and batch training)."""
+        som = cls(params, seed=0)
+        n = som.lattice.n
+        w = np.array(w, dtype=float)
+        M = np.array(M, dtype=float)
+        if w.shape != (n, 2) or M.shape != (n, 2, 2):
+            raise ValueError(f"state shapes w {w.shape}, M {M.shape} do not fit a "
+                             f"{params.X}x{params.Y} lattice (need ({n}, 2), ({n}, 2, 2))")
+        som.w_, som.M_, som.t_ = w, M, int(t)
+        return som
+
+    # -- eq. 14 ---------------------------------------------------------------------------
+    def h(self, s: int, sigma: float | None) -> np.ndarray | None:
+        """h(r, s) for all r (eq. 14); None for the single-neuron case (eq. 26)."""
+        if sigma is None:
+            return None
+        return np.exp(self._half_neg_d2[s] * (1.0 / (sigma * sigma)))
+
+    def current_sigmas(self) -> tuple[float | None, float | None]:
+        """(sigma(t), sigma'(t)) at the current step (eq. 15); None = single neuron."""
+        return self._rates()[2:]
+
+    def _rates(self) -> tuple:
+        """(eta, eta', sigma, sigma') at t_ (eqs. 15, 25), cached while t_ does not change."""
+        t = self.t_
+        if self._rates_cache[0] != t:
+            self._rates_cache = (t, (self.eta(t), self.eta_m(t),
+                                     None if self.sigma is None else self.sigma(t),
+                                     None if self.sigma_m is None else self.sigma_m(t)))
+        return self._rates_cache[1]
+
+    # -- winner (eqs. 9-11) -----------------------------------------------------------------
+    def winner(self, u) -> int:
+        """Winner s for u = [d, a]: the K nearest in wrapped angle (eq. 9), then the smallest
+        Q^2 = b (d_r - d)^2 + g (a_r - a)^2 (eqs. 10-11); ties to the lower index.
+        Same result as :func:`learning.lattice.winner`, faster for one input."""
+        p, w = self.params, self.w_
+        da = w[:, 1] - float(u[1])
+        da += math.pi
+        np.mod(da, _TWO_PI, out=da)
+        da -= math.pi
+        np.abs(da, out=da)
+        K = p.K
+        thr = np.partition(da, K - 1)[K - 1]  # eq. 9: K-th smallest angle difference
+        mask = da <= thr
+        if np.count_nonzero(mask) > K:  # ties at the threshold: keep the lowest indices
+            cand = np.flatnonzero(mask)
+            less = da[cand] < thr
+            mask[cand[~less][K - np.count_nonzero(less):]] = False
+        dd = w[:, 0] - float(u[0])
+        q2 = p.b * (dd * dd) + p.g * (da * da)  # eq. 11 (squared)
+        q2[~mask] = np.inf
+        return int(np.argmin(q2))  # eq. 10
+
+    # -- outputs (eqs. 4, 12, 13, 16, 17) ---------------------------------------------------
+
+    def output(self, u, form: str | None = None) -> np.ndarray:
+        """Real-valued command [units] for target u, before clamping and rounding.
+
+        Simple form c = M_s u (eq. 4); general form c = sum_r h M_r u / sum_r h (eq. 13) with
+        bandwidth ``output_sigma`` or the current sigma'. If a component is outside
+        [cmin, cmax], w_s replaces u (eqs. 12, 16).
+        """
+        p = self.params
+        u0, u1 = float(u[0]), float(u[1])
+        sigma = None if (form or p.output) == "simple" else (
+            p.output_sigma if p.output_sigma is not None else self._rates()[3])
+        s = self.winner((u0, u1))
+        m00, m01, m10, m11 = self._local_M(s, sigma)
+        c0, c1 = m00 * u0 + m01 * u1, m10 * u0 + m11 * u1  # eqs. 4, 13
+        if min(c0, c1) < p.cmin or max(c0, c1) > p.cmax:
+            if p.far_rule == "face":  # aim the chord at a/2: the heading turns by ~a
+                s = self.winner((u0, 0.5 * u1))
+                m00, m01, m10, m11 = self._local_M(s, sigma)
+            d, a = self.w_[s].tolist()  # eqs. 12, 16: w_s in place of u
+            c0, c1 = m00 * d + m01 * a, m10 * d + m11 * a
+        return np.array([c0, c1])
+
+    def _local_M(self, s: int, sigma: float | None) -> list[float]:
+        """M_s (eq. 4) or the h-weighted mean of M_r around s (eq. 13), flat [m00..m11]."""
+        if sigma is None:
+            return self.M_[s].ravel().tolist()
+        h = self.h(s, sigma)
+        return ((h @ self.M_.reshape(-1, 4)) / h.sum()).tolist()
+
+    def command(self, u, form: str | None = None) -> tuple[int, int]:
+        """Integer command (cL, cR): the output clamped to [cmin, cmax] and rounded half up,
+        floor(c + 0.5) (eqs. 17-18). (0, 0) means "arrived"."""
+        p = self.params
+        if float(u[0]) < p.stop_distance:
+            return 0, 0
+        c = self.output(u, form)
+        cl = min(max(math.floor(c[0] + 0.5), p.cmin), p.cmax)
+        cr = min(max(math.floor(c[1] + 0.5), p.cmin), p.cmax)
+        return int(cl), int(cr)
+
+    # -- online learning (eqs. 24-30) ---------------------------------------------------------
+    def learn(self, v, c) -> bool:
+        """One online step on the sample (v, c): winner s of v, eq. 24 for w, eqs. 27/29 (or
+        the chosen remedy) for M, then t += 1 (eq. 30). Returns False (and learns nothing,
+        t unchanged) for c = [0, 0] when ``skip_zero_command`` is set (the robot did not move)
+        and for v_d < ``min_displacement``."""
+        p = self.params
+        v = np.asarray(v, dtype=float)
+        c = np.asarray(c, dtype=float)
+        if p.skip_zero_command and c[0] == 0.0 and c[1] == 0.0:
+            return False
+        if v[0] < p.min_displacement:
+            return False
+        if not self.M_.flags.c_contiguous:  # e.g. assigned by a batch trainer
+            self.M_ = np.ascontiguousarray(self.M_, dtype=float)
+        s = self.winner(v)
+        eta, eta_m, sig, sig_m = self._rates()
+        update_w(self.w_, s, v, eta, self.h(s, sig))  # eq. 24
+        update_M(self.M_, s, v, c, eta_m * p.rho, self.h(s, sig_m), self._P,
+                 normalise=p.m_rule == "nlms", eps=p.nlms_eps)  # eqs. 27, 29
+        self.t_ += 1  # eq. 30
+        return True
+
+    def copy(self) -> ExtendedSOM:
+        """Deep copy (e.g. a frozen map for evaluation)."""
+        return _copy.deepcopy(self)
+
+    def __repr__(self) -> str:
+        p = self.params
+        return (f"ExtendedSOM({p.X}x{p.Y}, output={p.output}, m_rule={p.m_rule}, "
+                f"t_={self.t_})")

@@ -1,0 +1,113 @@
+"""Motor babbling into an HDF5 dataset (thesis §4.4; schema in docs/dataset_schema.md).
+
+    python scripts/babble.py --samples 1681 --out DATA.h5 --seed 0 [--physics kinematic|dynamic]
+        [--world open|arena|FILE] [--robot KEY=VALUE ...] [--t 1.024] [--append] [--force]
+
+Random integer commands uniform in [cmin, cmax]^2, one step of t seconds each, in the PyBullet
+simulation. Samples are flushed every --flush-every steps: Ctrl-C or SIGTERM flushes, closes and
+exits 130 / 143 saying how many samples the file holds; even SIGKILL leaves a readable file with
+every sample up to the last flush. --append resumes a file (refused if it was made with other
+robot parameters, noise, t or physics, unless --force).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+import numpy as np
+
+
+class _Stop(Exception):
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--samples", type=int, default=1681, help="steps to babble (default 1681)")
+    p.add_argument("--out", required=True, help="HDF5 dataset to write")
+    p.add_argument("--seed", type=int, default=0, help="seed of commands and noise")
+    p.add_argument("--physics", default="kinematic", choices=("kinematic", "dynamic"))
+    p.add_argument("--world", default="open", help="open, arena or a world FILE")
+    p.add_argument("--robot", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="robot parameter overrides (khepera.params.RobotParams)")
+    p.add_argument("--t", type=float, default=1.024, help="step time [s] (default 1.024)")
+    p.add_argument("--cmin", type=int, default=-20, help="smallest speed [units]")
+    p.add_argument("--cmax", type=int, default=20, help="largest speed [units]")
+    p.add_argument("--append", action="store_true", help="resume an existing file")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite an existing file, or append despite other parameters")
+    p.add_argument("--flush-every", type=int, default=256, metavar="N",
+                   help="samples per flushed block (default 256)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def run(args) -> int:
+    from khepera.params import parse_overrides
+    from khepera.sim import Simulation
+    from learning.babbling import babble
+    from learning.dataset import BabbleWriter, dataset_attrs
+
+    if args.samples < 0:
+        raise ValueError(f"--samples {args.samples} must be >= 0")
+    if not args.t > 0:
+        raise ValueError(f"--t {args.t} must be a positive number of seconds")
+    if args.cmin > args.cmax:
+        raise ValueError(f"--cmin {args.cmin} > --cmax {args.cmax}")
+    params = parse_overrides(args.robot)
+    attrs = dataset_attrs(params, args.t, args.seed, args.world, args.physics, args.cmin,
+                          args.cmax)
+    stop: list[int] = []
+
+    def handler(signum, _frame):
+        stop.append(signum)
+
+    def check(_i, _v, _c):
+        if stop:
+            raise _Stop(stop[0])
+
+    with BabbleWriter(args.out, attrs, append=args.append, force=args.force,
+                      block=args.flush_every, expected=args.samples) as writer:
+        start = writer.n
+        # each segment of a file gets its own streams: seed and start index
+        seq = np.random.SeedSequence([args.seed, start])
+        rng = np.random.default_rng(seq.spawn(1)[0])
+        sim_seed = int(seq.generate_state(1)[0])
+        old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            with Simulation(world=args.world, physics=args.physics, params=params,
+                            seed=sim_seed) as sim:
+                check(0, None, None)
+                babble(sim.robot, sim.sensors, args.samples, rng, args.cmin, args.cmax, args.t,
+                       writer=writer, pose=lambda: sim.robot.pose,
+                       progress=not args.no_progress and sys.stderr.isatty(), on_sample=check)
+        except _Stop as exc:
+            writer.close()
+            name = "SIGINT" if exc.signum == signal.SIGINT else "SIGTERM"
+            print(f"interrupted by {name}: {writer.n_flushed} samples in {args.out}",
+                  file=sys.stderr)
+            return 130 if exc.signum == signal.SIGINT else 143
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+        writer.close()
+        print(f"{writer.n_flushed} samples in {args.out} ({writer.n_flushed - start} new)")
+    return 0
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return run(args)
+    except (ValueError, OSError) as exc:
+        print(f"error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
+              file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,328 @@
+"""The thesis' test on the real robot (§5.7, Fig. 40), babbling and online learning over SerCom.
+
+    python scripts/hil_test.py --port URL --model MODEL.h5 [--points fig40|FILE.csv]
+        [--feedback N] [--baud B] [--t 1.024] [--out FILE.json|FILE.csv]
+        [--babble N --babble-out DATA.h5] [--learn STEPS --checkpoint MODEL.h5]
+
+One-step test: for each target (d [m], a [rad]) the position counters are reset, the command is
+computed from the model, run for one step of t s, the motors are stopped, the encoders read and
+the end point estimated by odometry (nominal geometry). The self-positioning error is the
+distance between that estimate and the target. ``--feedback N`` allows up to N steps per target,
+each command computed from the odometry estimate (the thesis could not do this). The table is
+grouped as in Fig. 40: d >= 0.1 m, and the shorter targets.
+
+URL is anything pyserial opens: /dev/ttyUSB0, socket://host:port, a pty path from
+``python -m hil.emulator --pty``. Against an emulator running at ``--speedup X`` pass the same
+``--speedup X`` here. The motors are stopped on every way out (end, error, Ctrl-C, SIGTERM).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hil.link import SerComLink
+from hil.robot import KheperaRobot, OdometrySensors, stop_on_signals
+from khepera import __version__
+from khepera.params import SERCOM_SPEED_LIMIT
+
+# SPEC §6: the twelve one-step test points of Fig. 40, (d [m], a [rad]).
+FIG40_POINTS = (
+    (0.100, 0.0), (0.127, 0.197), (0.127, -0.197), (0.100, 3.142),
+    (0.050, 0.0), (0.071, 0.785), (0.071, -0.785), (0.050, 1.571), (0.050, -1.571),
+    (0.050, 3.142), (0.071, 2.356), (0.071, -2.356),
+)
+# Fig. 40's means for d >= 0.1 m and the shorter targets (online §5.3 / batch §5.6).
+THESIS_MPE = {"long": {"online": 0.0105, "batch": 0.0166},
+              "short": {"online": 0.0180, "batch": 0.0145}}
+LONG_D = 0.1 - 1e-9  # m, the boundary of Fig. 40's two groups
+ROW_FIELDS = ("d", "a", "target_x", "target_y", "steps", "arrived", "c_left", "c_right",
+              "est_x", "est_y", "est_theta", "error", "enc_left", "enc_right")
+
+
+# -- input ----------------------------------------------------------------------------------
+def read_points(spec: str) -> list[tuple[float, float]]:
+    """``fig40`` or a CSV file of ``d,a`` rows (m, rad; a header line is allowed)."""
+    if spec == "fig40":
+        return list(FIG40_POINTS)
+    path = Path(spec)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"--points {spec}: cannot read: {exc.strerror or exc}") from None
+    points = []
+    for n, row in enumerate(csv.reader(text.splitlines()), 1):
+        if not row or not "".join(row).strip() or row[0].lstrip().startswith("#"):
+            continue
+        try:
+            d, a = (float(x) for x in row[:2]) if len(row) >= 2 else (None, None)
+        except ValueError:
+            if n == 1:
+                continue  # header
+            raise ValueError(f"--points {spec}:{n}: {','.join(row)!r} is not d,a") from None
+        if d is None or len(row) > 2 and any(x.strip() for x in row[2:]):
+            raise ValueError(f"--points {spec}:{n}: expected two columns d,a")
+        if not (math.isfinite(d) and math.isfinite(a) and d >= 0):
+            raise ValueError(f"--points {spec}:{n}: d={d} m must be >= 0 and a={a} finite")
+        points.append((d, a))
+    if not points:
+        raise ValueError(f"--points {spec}: no d,a rows")
+    return points
+
+
+def load_controller(path: str):
+    from learning.controllers import SOMController
+    from learning.model_io import load_model
+
+    som = load_model(path)
+    return som, SOMController(som)
+
+
+# -- the one-step test ----------------------------------------------------------------------
+def run_target(robot: KheperaRobot, sensors: OdometrySensors, controller, d: float, a: float,
+               t: float, feedback: int, settle: float) -> dict:
+    """Drive to the target (d, a) from the current pose: up to ``feedback`` steps of t s."""
+    robot.reset_encoders(0, 0)
+    sensors.reset()
+    target = (d * math.cos(a), d * math.sin(a))
+    first = None
+    steps, arrived = 0, False
+    for _ in range(feedback):
+        u = sensors.target_vector(target)  # u = [d, a] from the odometry estimate
+        c = tuple(int(x) for x in controller.command(u))
+        if first is None:
+            first = c
+        if c == (0, 0):  # the controller says "arrived"
+            arrived = True
+            break
+        sensors.begin_step()
+        robot.drive(c[0], c[1], t)
+        robot.stop()
+        if settle:
+            robot.advance(settle)
+        sensors.displacement()
+        steps += 1
+    x, y, th = sensors.pose_
+    enc = robot.read_encoders()
+    return {"d": d, "a": a, "target_x": target[0], "target_y": target[1], "steps": steps,
+            "arrived": arrived, "c_left": first[0], "c_right": first[1],
+            "est_x": x, "est_y": y, "est_theta": th,
+            "error": math.hypot(x - target[0], y - target[1]),
+            "enc_left": enc[0], "enc_right": enc[1]}
+
+
+def group_means(rows: list[dict]) -> dict:
+    """Mean self-positioning error per Fig. 40 group (None for an empty group)."""
+    out = {}
+    for name, keep in (("long", lambda r: r["d"] >= LONG_D), ("short", lambda r: r["d"] < LONG_D),
+                       ("all", lambda r: True)):
+        errs = [r["error"] for r in rows if keep(r)]
+        out[name] = {"n": len(errs), "mpe": float(np.mean(errs)) if errs else None}
+    return out
+
+
+def format_table(rows: list[dict], groups: dict) -> str:
+    lines = [f"{'d [m]':>7} {'a [rad]':>8} {'cL':>4} {'cR':>4} {'steps':>5} "
+             f"{'est x':>8} {'est y':>8} {'error [m]':>10}"]
+
+    def mean_line(label, g, thesis):
+        mpe = "-" if g["mpe"] is None else f"{g['mpe']:.4f}"
+        return (f"{label:<42} {mpe:>10}   (thesis online {thesis['online']:.4f}, "
+                f"batch {thesis['batch']:.4f})")
+
+    for name, label in (("long", "MPE (d >= 0.1)"), ("short", "MPE (d < 0.1)")):
+        for r in rows:
+            if (r["d"] >= LONG_D) == (name == "long"):
+                lines.append(f"{r['d']:7.3f} {r['a']:8.3f} {r['c_left']:4d} {r['c_right']:4d} "
+                             f"{r['steps']:5d} {r['est_x']:8.4f} {r['est_y']:8.4f} "
+                             f"{r['error']:10.4f}")
+        if groups[name]["n"]:
+            lines.append(mean_line(label, groups[name], THESIS_MPE[name]))
+    return "\n".join(lines)
+
+
+def write_result(path: str, result: dict) -> None:
+    p = Path(path)
+    try:
+        if p.suffix.lower() == ".csv" and "rows" in result:
+            with open(p, "w", newline="") as f:
+                f.write(f"# hil_test {json.dumps(result['parameters'], sort_keys=True)}\n")
+                w = csv.DictWriter(f, fieldnames=ROW_FIELDS)
+                w.writeheader()
+                for r in result["rows"]:
+                    w.writerow({k: r[k] for k in ROW_FIELDS})
+        else:
+            p.write_text(json.dumps(result, indent=2) + "\n")
+    except OSError as exc:
+        raise OSError(f"--out {path}: {exc.strerror or exc}") from None
+
+
+# -- babbling and learning on the robot -------------------------------------------------------
+def run_babble(robot, sensors, n: int, out: str, t: float, seed: int, cmin: int, cmax: int,
+               parameters: dict) -> int:
+    """Motor babbling (SPEC §5) on the robot: n random commands of t s, written in the HDF5
+    format of babble.py (true poses unknown: NaN). Returns the number of samples."""
+    from learning.babbling import babble
+    from learning.dataset import BabbleWriter
+
+    attrs = {"robot": robot.params.to_dict(), "t": t, "seed": seed, "cmin": cmin,
+             "cmax": cmax, "noise": {"source": "real robot (unknown)"}, "physics": "hardware",
+             "world": f"hil {parameters['port']}", "hil": parameters}
+    with BabbleWriter(out, attrs=attrs) as writer:
+        V, _ = babble(robot, sensors, n, np.random.default_rng(seed), cmin=cmin, cmax=cmax,
+                      t=t, writer=writer)
+    return len(V)
+
+
+def run_learn(robot, sensors, som, steps: int, t: float, seed: int, checkpoint: str,
+              every: int, radius: float, cap: int, parameters: dict, log=print) -> dict:
+    """Split-brain online learning (SPEC §4) on the robot: act on a random target within
+    ``radius`` m of the start, learn the sample (v, c) at once; a new target when the map says
+    "arrived" or after ``cap`` steps; checkpoint every ``every`` steps and at the end."""
+    from learning.model_io import save_model
+
+    rng = np.random.default_rng(seed)
+
+    def new_target():
+        r, phi = radius * math.sqrt(rng.random()), rng.uniform(-math.pi, math.pi)
+        return r * math.cos(phi), r * math.sin(phi)
+
+    robot.reset_encoders(0, 0)
+    sensors.reset()
+    target, on_target, reached, learned = new_target(), 0, 0, 0
+    for step in range(1, steps + 1):
+        c = tuple(int(x) for x in som.command(sensors.target_vector(target)))
+        if c == (0, 0) or on_target >= cap:
+            reached += c == (0, 0)
+            target, on_target = new_target(), 0
+            c = tuple(int(x) for x in som.command(sensors.target_vector(target)))
+        sensors.begin_step()
+        robot.drive(c[0], c[1], t)
+        v = sensors.displacement()
+        learned += bool(som.learn(v, c))
+        on_target += 1
+        if step % every == 0 or step == steps:
+            robot.stop()
+            save_model(checkpoint, som, extra_attrs=dict(parameters, hil_steps=step))
+            log(f"step {step}: checkpoint {checkpoint} (t={som.t_}, targets reached {reached})")
+    robot.stop()
+    return {"steps": steps, "learned": learned, "targets_reached": reached}
+
+
+# -- command line ---------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--port", required=True, help="serial URL (device, socket://, pty path)")
+    ap.add_argument("--model", required=True, help="trained map (HDF5, learning.model_io)")
+    ap.add_argument("--points", default="fig40", help="fig40 or a CSV file of d,a rows")
+    ap.add_argument("--feedback", type=int, default=1, metavar="N", help="max steps per target")
+    ap.add_argument("--baud", type=int, default=9600)
+    ap.add_argument("--t", type=float, default=1.024, help="step duration [s]")
+    ap.add_argument("--settle", type=float, default=0.05,
+                    help="wait after stopping before reading the encoders [s]")
+    ap.add_argument("--max-speed", type=int, default=20, help="refuse |speed| above this [units]")
+    ap.add_argument("--timeout", type=float, default=0.5, help="reply timeout [s]")
+    ap.add_argument("--retries", type=int, default=3)
+    ap.add_argument("--speedup", type=float, default=1.0,
+                    help="robot s per wall s (an emulator's --speedup; 1 for a real robot)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=None, help="write the results (.json or .csv)")
+    ap.add_argument("--babble", type=int, default=None, metavar="N",
+                    help="collect N babbling samples instead of the one-step test")
+    ap.add_argument("--babble-out", default=None, metavar="DATA.h5")
+    ap.add_argument("--learn", type=int, default=None, metavar="STEPS",
+                    help="online learning on the robot for STEPS steps")
+    ap.add_argument("--checkpoint", default=None, metavar="MODEL.h5")
+    ap.add_argument("--checkpoint-every", type=int, default=100, metavar="K")
+    ap.add_argument("--radius", type=float, default=0.3, help="learning target radius [m]")
+    ap.add_argument("--cap", type=int, default=30, help="learning steps per target")
+    ap.add_argument("--quiet", action="store_true")
+    return ap
+
+
+def check_args(args) -> None:
+    if args.feedback < 1:
+        raise ValueError(f"--feedback {args.feedback}: must be >= 1")
+    if not (math.isfinite(args.t) and args.t > 0):
+        raise ValueError(f"--t {args.t}: must be > 0 s")
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        raise ValueError(f"--speedup {args.speedup}: must be > 0")
+    if not 1 <= args.max_speed <= SERCOM_SPEED_LIMIT:
+        raise ValueError(f"--max-speed {args.max_speed}: must be in 1..{SERCOM_SPEED_LIMIT}")
+    if args.babble is not None and (args.babble < 1 or not args.babble_out):
+        raise ValueError("--babble N needs N >= 1 and --babble-out DATA.h5")
+    if args.learn is not None and (args.learn < 1 or not args.checkpoint):
+        raise ValueError("--learn STEPS needs STEPS >= 1 and --checkpoint MODEL.h5")
+    if args.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every {args.checkpoint_every}: must be >= 1")
+    if args.out and Path(args.out).suffix.lower() not in (".json", ".csv"):
+        raise ValueError(f"--out {args.out}: must end in .json or .csv")
+
+
+def run(args, log=print) -> dict:
+    check_args(args)
+    points = read_points(args.points)
+    som, controller = load_controller(args.model)
+    parameters = {"port": args.port, "model": args.model, "points": args.points,
+                  "feedback": args.feedback, "baud": args.baud, "t": args.t,
+                  "settle": args.settle, "max_speed": args.max_speed, "speedup": args.speedup,
+                  "seed": args.seed, "software_version": __version__}
+    link = SerComLink(args.port, baud=args.baud, timeout=args.timeout, retries=args.retries)
+    robot = KheperaRobot(link, max_speed=args.max_speed, time_scale=args.speedup)
+    sensors = OdometrySensors(robot)
+    result: dict = {"software_version": __version__, "parameters": parameters}
+    try:
+        with stop_on_signals(robot):
+            robot.stop()
+            bios, proto = robot.versions()
+            parameters.update(bios=bios, protocol=proto)
+            if args.babble is not None:
+                n = run_babble(robot, sensors, args.babble, args.babble_out, args.t, args.seed,
+                               som.params.cmin, som.params.cmax, parameters)
+                result["babble"] = {"samples": n, "file": args.babble_out}
+                log(f"babbling: {n} samples written to {args.babble_out}")
+            elif args.learn is not None:
+                result["learn"] = run_learn(
+                    robot, sensors, som, args.learn, args.t, args.seed, args.checkpoint,
+                    args.checkpoint_every, args.radius, args.cap, parameters, log=log)
+            else:
+                rows = []
+                for d, a in points:
+                    rows.append(run_target(robot, sensors, controller, d, a, args.t,
+                                           args.feedback, args.settle))
+                result["rows"] = rows
+                result["groups"] = group_means(rows)
+                log(format_table(rows, result["groups"]))
+    finally:
+        robot.close()
+        link.close()
+    if args.out and ("rows" in result or Path(args.out).suffix.lower() == ".json"):
+        write_result(args.out, result)  # CSV holds the one-step table only
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    started = time.monotonic()
+    try:
+        run(args, log=(lambda *a, **k: None) if args.quiet else print)
+    except KeyboardInterrupt:
+        print("interrupted: motors stopped", file=sys.stderr)
+        return 130
+    except (ValueError, OSError) as exc:
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    if not args.quiet:
+        print(f"done in {time.monotonic() - started:.1f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,107 @@
+#!/usr/bin/env python3
+"""Reproduce the thesis' experiments (chapter 5, 6) and run this project's presets.
+
+    python scripts/reproduce.py 5.3 --runs 5 --steps 100000 --eval-every 10000 --seed 0 \
+        --backend kinematic --out runs/5.3 [--robot KEY=VALUE ...] [--set PARAM=VALUE ...]
+    python scripts/reproduce.py --list
+
+Writes OUT/results.json (parameters, per-run curves, summary), OUT/models/run_K.h5 (trained
+maps), OUT/curves.png (MPE and MSD against time step) and OUT/lattice_run0.png (the lattice in
+the (x, y) and (d, a) planes at chosen steps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from khepera.params import parse_overrides
+from learning.experiment import apply_settings, run_case
+from learning.plots import plot_curves, plot_lattice
+from learning.presets import CASES
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("case", nargs="?", help="case name (see --list)")
+    ap.add_argument("--list", action="store_true", help="list the cases and exit")
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=100000, help="learning steps per run")
+    ap.add_argument("--eval-every", type=int, default=10000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--backend", "--physics", dest="backend", default="kinematic",
+                    choices=("kinematic", "dynamic"))
+    ap.add_argument("--out", type=Path, default=None, help="output directory (runs/CASE)")
+    ap.add_argument("--robot", action="append", default=[], metavar="KEY=VALUE",
+                    help="robot parameter override (repeatable), e.g. wheel_gain_left=0.7")
+    ap.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
+                    help="case or SOM parameter override (repeatable), e.g. rho=0.1, t=0.256")
+    ap.add_argument("--jobs", type=int, default=None, help="parallel processes (default: cores)")
+    ap.add_argument("--snapshots", default=None,
+                    help="comma-separated steps at which to draw the lattice")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+
+    if args.list:
+        width = max(len(n) for n in CASES)
+        for name, case in CASES.items():
+            print(f"{name:<{width}}  {case.description}")
+        return 0
+    try:
+        if args.case is None:
+            raise ValueError("give a CASE (see --list)")
+        if args.case not in CASES:
+            raise ValueError(f"unknown case {args.case!r} (known: {', '.join(CASES)})")
+        for name in ("runs", "steps", "eval_every"):
+            if getattr(args, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
+        robot = parse_overrides(args.robot)
+        case = apply_settings(CASES[args.case], args.set)
+        if args.snapshots:
+            snaps = tuple(int(s) for s in args.snapshots.split(","))
+        else:
+            snaps = tuple(sorted({0, args.steps // 10, args.steps // 4, args.steps // 2,
+                                  args.steps}))
+        out = args.out or Path("runs") / args.case
+        results = run_case(case, args.runs, args.steps, args.eval_every, args.seed,
+                           args.backend, robot, out, jobs=args.jobs,
+                           progress_bar=not args.no_progress and sys.stderr.isatty(),
+                           snapshot_steps=snaps)
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+    s = results["summary"]
+    print(f"case {case.name}: {case.description}")
+    print(f"{'run':>4} {'step':>8} {'MPE [m]':>9} {'MSD [steps/m]':>14} {'capped':>7}")
+    for r in results["runs"]:
+        c = r["curve"]
+        for i in range(len(c["step"])):
+            print(f"{r['run']:>4} {c['step'][i]:>8} {c['mpe_m'][i]:>9.4f} "
+                  f"{c['msd_steps_per_m'][i]:>14.1f} {c['capped'][i]:>7}")
+    if "mpe_m" in s:
+        print(f"summary at step {s['step']} over {len(results['runs'])} runs: "
+              f"MPE {s['mpe_m']:.4f} +- {s['mpe_m_std']:.4f} m, "
+              f"MSD {s['msd_steps_per_m']:.1f} +- {s['msd_steps_per_m_std']:.1f} steps/m, "
+              f"capped targets {s['capped_targets']}")
+    if results.get("thesis"):
+        th = results["thesis"]
+        print(f"thesis: MPE {th.get('mpe_m')} m, MSD {th.get('msd_steps_per_m')} steps/m")
+    if results["interrupted"]:
+        print("interrupted: results hold the runs' curves up to their last evaluation")
+    plot_curves(results, out / "curves.png")
+    lat = out / "runs" / "run_0_lattice.npz"
+    if lat.exists() and case.controller == "som":
+        data = np.load(lat)
+        p = case.som_params()
+        plot_lattice(data["steps"], data["w"], p.X, p.Y, out / "lattice_run0.png",
+                     title=f"case {case.name}, run 0: lattice w_r")
+    print(f"wrote {out / 'results.json'}, {out / 'curves.png'}")
+    return 130 if results["interrupted"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,163 @@
+"""scripts/hil_test.py end to end against ``python -m hil.emulator`` over a pty and TCP."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hil.link import SerComLink
+from khepera.kinematics import displacement, integrate, wheel_speeds
+from khepera.params import RobotParams
+from learning.dataset import read_dataset
+from learning.model_io import load_model, save_model
+from learning.som import ExtendedSOM, SOMParams
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+SPEEDUP = "25"
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    """A map trained briefly on analytic one-step samples of the nominal robot."""
+    som = ExtendedSOM(SOMParams(t_max=3000, m_rule="scaled", d_max=0.16), seed=0)
+    rng = np.random.default_rng(0)
+    params = RobotParams()
+    for _ in range(3000):
+        c = rng.integers(-20, 21, 2)
+        end = integrate((0.0, 0.0, 0.0), *wheel_speeds(params, *c), 1.024)
+        som.learn(displacement((0.0, 0.0, 0.0), end), c)
+    path = tmp_path_factory.mktemp("model") / "model.h5"
+    save_model(path, som)
+    return path
+
+
+@pytest.fixture
+def emulator(tmp_path):
+    """emulator(*args) -> URL of a running ``python -m hil.emulator``; killed at teardown."""
+    procs = []
+
+    def start(*args):
+        proc = subprocess.Popen([sys.executable, "-m", "hil.emulator", "--speedup", SPEEDUP,
+                                 *args], cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        procs.append(proc)
+        url = proc.stdout.readline().strip()
+        assert url, proc.stderr.read()
+        return url
+
+    yield start
+    for proc in procs:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def hil_test(*args, timeout=60):
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "hil_test.py"), *args],
+                          cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=timeout)
+
+
+def test_fig40_run_over_pty(emulator, model, tmp_path):
+    url = emulator("--pty", "--banner")
+    out = tmp_path / "fig40.json"
+    run = hil_test("--port", url, "--model", str(model), "--speedup", SPEEDUP,
+                   "--out", str(out))
+    assert run.returncode == 0, run.stderr
+    assert "MPE (d >= 0.1)" in run.stdout and "MPE (d < 0.1)" in run.stdout
+    result = json.loads(out.read_text())
+    rows = result["rows"]
+    assert len(rows) == 12
+    assert [(r["d"], r["a"]) for r in rows][:2] == [(0.1, 0.0), (0.127, 0.197)]
+    for r in rows:
+        assert r["steps"] <= 1
+        assert np.isfinite(r["error"]) and r["error"] >= 0
+        assert r["error"] == pytest.approx(np.hypot(r["est_x"] - r["target_x"],
+                                                    r["est_y"] - r["target_y"]))
+        for c, enc in ((r["c_left"], r["enc_left"]), (r["c_right"], r["enc_right"])):
+            # the command ran for one step: c units for 1.024 s is 102.4 c pulses (10 % noise)
+            assert abs(enc - 102.4 * c) <= 0.25 * abs(102.4 * c) + 20
+    groups = result["groups"]
+    assert groups["long"]["n"] == 4 and groups["short"]["n"] == 8
+    assert groups["long"]["mpe"] == pytest.approx(np.mean([r["error"] for r in rows[:4]]))
+    assert result["software_version"] and result["parameters"]["bios"] == "5.02"
+
+
+def test_feedback_run_over_tcp_csv(emulator, model, tmp_path):
+    url = emulator("--listen", "127.0.0.1:0", "--stray", "0.1")
+    points = tmp_path / "points.csv"
+    points.write_text("d,a\n0.08,0.5\n0.12,-1.0\n")
+    out = tmp_path / "fb.csv"
+    run = hil_test("--port", url, "--model", str(model), "--speedup", SPEEDUP, "--points",
+                   str(points), "--feedback", "4", "--out", str(out), "--timeout", "0.2")
+    assert run.returncode == 0, run.stderr
+    rows = list(csv.DictReader(line for line in out.read_text().splitlines()
+                               if not line.startswith("#")))
+    assert len(rows) == 2 and all(1 <= int(r["steps"]) <= 4 for r in rows)
+
+
+def test_learn_checkpoints_and_babble(emulator, model, tmp_path):
+    url = emulator("--listen", "127.0.0.1:0")
+    ckpt = tmp_path / "learned.h5"
+    run = hil_test("--port", url, "--model", str(model), "--speedup", "25", "--learn", "12",
+                   "--checkpoint", str(ckpt), "--checkpoint-every", "5", "--t", "0.256")
+    assert run.returncode == 0, run.stderr
+    assert [x.split(":")[0] for x in run.stdout.splitlines() if x.startswith("step ")] == \
+        ["step 5", "step 10", "step 12"]
+    learned = load_model(ckpt)
+    assert learned.t_ > load_model(model).t_
+    data = tmp_path / "babble.h5"
+    run = hil_test("--port", url, "--model", str(model), "--speedup", "25", "--babble", "6",
+                   "--babble-out", str(data), "--t", "0.256")
+    assert run.returncode == 0, run.stderr
+    dataset = read_dataset(data)
+    assert dataset.n == 6 and dataset.attrs["physics"] == "hardware"
+    assert np.all(np.abs(dataset.c) <= 20) and np.any(dataset.v[:, 0] > 0)
+
+
+def test_bad_input_is_one_line_error(model, tmp_path):
+    run = hil_test("--port", "loop://", "--model", str(model), "--points",
+                   str(tmp_path / "missing.csv"))
+    assert run.returncode == 2 and run.stderr.startswith("error: --points")
+    assert run.stderr.count("\n") == 1
+    run = hil_test("--port", "loop://", "--model", str(model), "--timeout", "0.05",
+                   "--retries", "0")
+    assert run.returncode == 2 and "loop://" in run.stderr and run.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_signal_during_run_leaves_motors_stopped(emulator, model, tmp_path, sig, code):
+    log = tmp_path / "commands.log"
+    url = emulator("--listen", "127.0.0.1:0", "--log", str(log))
+    proc = subprocess.Popen([sys.executable, str(ROOT / "scripts" / "hil_test.py"), "--port",
+                             url, "--model", str(model), "--t", "30"], cwd=ROOT, env=ENV,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:  # wait until the wheels turn
+            lines = log.read_text().splitlines() if log.exists() else []
+            if any(x.startswith("D,") and x != "D,0,0" for x in lines):
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail("hil_test.py never started the motors")
+        proc.send_signal(sig)
+        assert proc.wait(20) == code
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert log.read_text().splitlines()[-1] == "D,0,0"
+    with SerComLink(url, timeout=1.0) as link:
+        assert link.query("E") == (0, 0)
