@@ -14,9 +14,9 @@ Response models (selected by ``RobotParams.ir_model``):
   than 8 mm, 0 beyond 100 mm.
 
 Every model reads 0 beyond ``ir_range`` (the rays are that long). Within ~1 mm of a surface
-(PyBullet's collision margin) a ray reports a hit at its start, so readings saturate there. The exponential and the
-calibrated model still respond past 5 cm, so with them a longer ``ir_range`` (0.10-0.15 m) is
-the natural choice; the default range cuts them at 5 cm.
+(PyBullet's collision margin) a ray reports a hit at its start, so readings saturate there.
+The exponential and the calibrated model still respond past 5 cm, so with them a longer
+``ir_range`` (0.10-0.15 m) is the natural choice; the default range cuts them at 5 cm.
 
 A sensor sees a cone, not a line: ``ir_rays`` rays spread evenly over ``ir_cone`` around the
 sensor's heading; the sensor's response is the cos-weighted mean of the per-ray responses.

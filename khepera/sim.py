@@ -51,7 +51,16 @@ from . import kinematics, sensors
 from .braitenberg import avoidance
 from .interface import Robot, SensorySystem, check_speed
 from .params import SPEED_TICK, RobotParams
-from .world import World, WorldError, build_world, load_world
+from .world import (
+    RAY_GROUP,
+    SOLID_GROUP,
+    World,
+    WorldError,
+    build_world,
+    cylinder_mesh,
+    load_world,
+    mesh_shape,
+)
 
 PHYSICS_DT = 0.004  # s, PyBullet time step of the dynamic model (divides 1.024 and 0.256 s)
 SOLVER_ITERATIONS = 20  # fewer lets a stopped robot creep (wheel drift ~0.02 rad/s at 10)
@@ -59,6 +68,7 @@ MOTOR_TORQUE = 0.02  # N m, maximum wheel motor torque (dynamic model)
 CONTACT_GAP = 2e-4  # m, a kinematic robot stops this close (or closer) to what it hits
 CONTACT_EPS = 5e-4  # m, ``in_contact`` when closer than this
 BROAD_MARGIN = 2e-3  # m, added to a move's travel for the broad collision query
+FREE_QUERY = 0.05  # m, smallest radius of a broad-phase query (see _Agent._broad)
 MIN_ADVANCE_T = 1e-3  # s, below this a conservative advance switches to try-and-bisect
 BISECT_ITERATIONS = 8
 MOVER_IR_RAYS = 3  # rays per sensor of the moving robots (they only need to avoid things)
@@ -89,27 +99,7 @@ def _quat(theta: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2))
 
 
-SHELL_SEGMENTS = 48
 _FRACTION = operator.itemgetter(2)
-
-
-def _shell_shape(cid: int, radius: float, height: float) -> int:
-    """A closed triangle-mesh cylinder circumscribing radius [m] (faces at exactly radius)."""
-    n = SHELL_SEGMENTS
-    rv = radius / math.cos(math.pi / n)  # vertices out, so the faces' middles are at radius
-    z0, z1 = 0.003, 0.003 + height
-    verts = []
-    for k in range(n):
-        a = 2 * math.pi * (k + 0.5) / n
-        c, s = rv * math.cos(a), rv * math.sin(a)
-        verts += [[c, s, z0], [c, s, z1]]
-    verts += [[0.0, 0.0, z0], [0.0, 0.0, z1]]
-    idx = []
-    for k in range(n):
-        a0, a1, b0, b1 = 2 * k, 2 * k + 1, 2 * ((k + 1) % n), 2 * ((k + 1) % n) + 1
-        idx += [a0, b0, b1, a0, b1, a1, 2 * n, b0, a0, 2 * n + 1, a1, b1]
-    return pb.createCollisionShape(pb.GEOM_MESH, vertices=verts, indices=idx,
-                                   flags=pb.GEOM_FORCE_CONCAVE_TRIMESH, physicsClientId=cid)
 
 
 def _urdf_for(params: RobotParams, directory: str) -> str:
@@ -165,6 +155,7 @@ class _Agent:
         self._others: list[_Agent] = []  # the other robots
         self._near: list[int] = []
         self._radius = params.body_diameter / 2
+        self._free = (0.0, 0.0, -1.0)  # (x, y, r): the centre may move r from (x, y) freely
         self._k = params.wheel_speed_per_unit
         self._tick_noise = params.motor_noise_period == "tick"
         self._next_tick = 0.0  # sim time of the next noise redraw (tick noise, kinematic)
@@ -189,11 +180,13 @@ class _Agent:
             # queries; a triangle-mesh shell of the same cylinder is what IR rays hit (a ray
             # against a convex shape costs a GJK cast, against a mesh a cheap BVH walk, and
             # every ray starts next to its own robot). Rays only see collision group 1.
-            pb.setCollisionFilterGroupMask(self.body, -1, 2, 2, physicsClientId=cid)
-            self.shell = pb.createMultiBody(0, _shell_shape(cid, r, h), -1,
-                                            basePosition=[x, y, 0.0], baseOrientation=_quat(th),
-                                            physicsClientId=cid)
-            pb.setCollisionFilterGroupMask(self.shell, -1, 1, 1, physicsClientId=cid)
+            pb.setCollisionFilterGroupMask(self.body, -1, SOLID_GROUP, SOLID_GROUP,
+                                           physicsClientId=cid)
+            shell = mesh_shape(pb, cid, cylinder_mesh(r, h, 0.003))
+            self.shell = pb.createMultiBody(0, shell, -1, basePosition=[x, y, 0.0],
+                                            baseOrientation=_quat(th), physicsClientId=cid)
+            pb.setCollisionFilterGroupMask(self.shell, -1, RAY_GROUP, RAY_GROUP,
+                                           physicsClientId=cid)
             self.enc = [0.0, 0.0]
         else:
             path = _urdf_for(params, urdf_dir)
@@ -250,6 +243,7 @@ class _Agent:
     def place(self, x: float, y: float, theta: float) -> None:
         self._pose = (float(x), float(y), float(theta))
         self.blocked = False
+        self._free = (0.0, 0.0, -1.0)
         cid = self._cid
         if self.sim.physics is Physics.KINEMATIC:
             self._sync()
@@ -275,14 +269,20 @@ class _Agent:
         x, y = pose[0], pose[1]
         r = self._radius + threshold
         near = []
-        if self._statics:
-            hits = pb.getOverlappingObjects([x - r, y - r, -1.0], [x + r, y + r, 1.0],
+        fx, fy, fr = self._free
+        if self._statics and math.hypot(x - fx, y - fy) + threshold > fr:
+            # query a little wider than needed: an empty answer is then remembered as a disc
+            # free of static bodies, and moves inside it skip the query
+            rq = max(threshold, FREE_QUERY)
+            r2 = self._radius + rq
+            hits = pb.getOverlappingObjects([x - r2, y - r2, -1.0], [x + r2, y + r2, 1.0],
                                             physicsClientId=self._cid)
             if hits:
                 statics = self._statics
                 for body, _ in hits:
                     if body in statics and body not in near:
                         near.append(body)
+            self._free = (x, y, -1.0) if near else (x, y, rq)
         for other in self._others:
             ox, oy = other._pose[0], other._pose[1]
             if math.hypot(ox - x, oy - y) - other._radius < r:
@@ -528,7 +528,8 @@ class Simulation:
             pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, physicsClientId=cid)
         w = self.world
         self._step = 0  # physics steps (dynamic)
-        self._built = build_world(w, pb, cid, floor_collision=self.physics is Physics.DYNAMIC)
+        kinematic = self.physics is Physics.KINEMATIC
+        self._built = build_world(w, pb, cid, floor_collision=not kinematic, ray_twins=kinematic)
         streams = [np.random.default_rng(s)
                    for s in np.random.SeedSequence(self.seed).spawn(3 + 3 * len(w.movers))]
         p = self.params
@@ -644,9 +645,9 @@ class Simulation:
             to = np.concatenate([r[1] for r in rays])
         n_all = len(frm)
         if self.physics is Physics.KINEMATIC:
-            # group 1 only: walls, obstacles and the robots' mesh shells; a ray starts outside
-            # its own shell, so every hit is something else, and a miss has fraction 1
-            res = pb.rayTestBatch(frm, to, numThreads=1, collisionFilterMask=1,
+            # RAY_GROUP only: the mesh twins of walls and obstacles and the robots' mesh shells;
+            # a ray starts outside its own shell, so every hit is something else
+            res = pb.rayTestBatch(frm, to, numThreads=1, collisionFilterMask=RAY_GROUP,
                                   physicsClientId=self._cid)
             fracs = np.fromiter(map(_FRACTION, res), dtype=float, count=n_all)
         else:
@@ -654,19 +655,31 @@ class Simulation:
             hits = np.array([(r[0], r[2]) for r in res])
             fracs = hits[:, 1]
             ids = hits[:, 0]
+        if self.physics is Physics.DYNAMIC:
+            miss = ids < 0
+            i0 = 0
+            for a in agents:  # a tilted robot may see its own body: count that as a miss
+                n = len(a.layout.starts)
+                miss[i0:i0 + n] |= ids[i0:i0 + n] == a.body
+                i0 += n
+            fracs[miss] = 1.0
+        a0 = agents[0]
+        if all(a.params is a0.params and a.layout is a0.layout for a in agents):
+            groups = [agents]  # movers share their parameters: one vectorised evaluation
+        else:
+            groups = [[a] for a in agents]
         out = []
         i0 = 0
-        for a in agents:
-            n = len(a.layout.starts)
-            frac = fracs[i0:i0 + n]
-            if self.physics is Physics.DYNAMIC:
-                own = ids[i0:i0 + n]
-                frac[(own < 0) | (own == a.body)] = 1.0  # misses, and a tilted robot's own body
+        for group in groups:
+            a, m = group[0], len(group)
+            p, lay = a.params, a.layout
+            n = m * len(lay.starts)
+            per_ray = sensors.response(p.ir_model, fracs[i0:i0 + n] * p.ir_range, p.ir_range)
             i0 += n
-            p = a.params
-            clean = a.layout.combine(sensors.response(p.ir_model, frac * p.ir_range, p.ir_range))
-            noisy = clean * (1.0 + p.ir_noise * a.ir_rng.uniform(-1.0, 1.0, 8))
-            out.append(np.rint(np.minimum(np.maximum(noisy, 0.0), 1023.0)).astype(int))
+            clean = (per_ray.reshape(m, 8, lay.k) * lay.weights).sum(axis=2)
+            u = np.array([b.ir_rng.uniform(-1.0, 1.0, 8) for b in group])
+            noisy = clean * (1.0 + p.ir_noise * u)
+            out.extend(np.rint(np.minimum(np.maximum(noisy, 0.0), 1023.0)).astype(int))
         return out
 
     def _read_ambient(self, agent: _Agent) -> np.ndarray:

@@ -31,6 +31,26 @@ _add(Case("5.3", "online learning, neighbourhood update (thesis parameters)", so
 _add(Case("apriori", "analytic inverse kinematics of the nominal robot (SPEC §7), no learning",
           controller="apriori"))
 
+# 5.4 / 5.5: motor babbling of T=1681 samples, batch training, then online learning as 5.2 / 5.3.
+# 5.6: no online rule; every T samples collected while homing, batch training from the current map.
+_add(Case("5.4", "babbling (1681), K-means 50 it. + batch GD 250 it., then online as 5.2",
+          som=_SINGLE, pretrain="kmeans", babble_samples=1681,
+          batch=dict(iterations=50, lls=False, bgd_iterations=250, rho=0.08, phi=0.08,
+                     sigma_m=(0.0, 0.0)),
+          thesis={"mpe_m": 0.0055, "msd_steps_per_m": 35, "stable_after": 30000,
+                  "start": {"mpe_m": 0.015, "msd_steps_per_m": 100}}))
+_add(Case("5.5", "babbling (1681), batch map LLS 50 it. + batch GD LLS 250 it., then online as 5.3",
+          som=_NEIGHBOUR, pretrain="lls", babble_samples=1681,
+          batch=dict(iterations=50, lls=True, sigma=(0.8, 0.1345), bgd_iterations=250, rho=0.08,
+                     phi=0.07, sigma_m=(0.6, 0.38)),
+          thesis={"mpe_m": 0.004, "msd_steps_per_m": 35, "stable_after": 40000}))
+_add(Case("5.6", "batch learning every T=500 samples while homing (LLS, 200 + 200 it.)",
+          som=_NEIGHBOUR, batch_every=500,
+          batch=dict(iterations=200, lls=True, sigma=(0.7, 0.1345), bgd_iterations=200, rho=0.08,
+                     phi=0.001, sigma_m=(0.6, 0.38)),
+          thesis={"mpe_m": 0.005, "msd_steps_per_m": 160, "stable_after": 10000,
+                  "T2000_msd_steps_per_m": 280}))
+
 # -- remedies and presets beyond the thesis ------------------------------------------------------
 # Plain Widrow-Hoff (eq. 29) on raw [m, rad] inputs barely learns the distance column of M: its
 # step scales with d^2 ~ 1e-2 (SPEC §4). Normalised LMS on scaled inputs fixes the conditioning;
@@ -43,3 +63,17 @@ _add(Case("5.2-nlms", "5.2 with normalised LMS and a 3 mm stop (the remedy)",
 _add(Case("5.3-nlms", "5.3 with normalised LMS and a 3 mm stop (the remedy)",
           som=dict(_NEIGHBOUR, **_REMEDY),
           thesis={"mpe_m": 0.004, "msd_steps_per_m": 35, "stable_after": 40000}))
+
+# -- chapter 6: learning among walls and moving robots ---------------------------------------------
+# K=30 b=1 g=0.001; t=0.256 s; Dmax=0.005; sigma 0.8->0.1345, sigma' 0.55->0.38; homing fused with
+# Braitenberg avoidance by summation (SPEC §6). Targets and evaluation targets are free points of
+# the arena; the evaluation starts from the world's start pose.
+_ARENA = dict(_NEIGHBOUR, K=30, g=0.001, d_max=0.005, sigma0=0.8, sigma_m0=0.55)
+_FUSION = dict(gain=4.0)
+_add(Case("6", "arena: homing fused with Braitenberg avoidance (thesis parameters)",
+          som=_ARENA, t=0.256, world="arena", fusion=_FUSION, cap_base=200, cap_per_m=400.0,
+          thesis={"mpe_m": 0.001, "msd_steps_per_m": 130, "stable_after": 40000}))
+_add(Case("6-nlms", "case 6 with normalised LMS and a 3 mm stop (the remedy)",
+          som=dict(_ARENA, **_REMEDY), t=0.256, world="arena", fusion=_FUSION, cap_base=200,
+          cap_per_m=400.0, thesis={"mpe_m": 0.001, "msd_steps_per_m": 130,
+                                    "stable_after": 40000}))
