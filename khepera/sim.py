@@ -6,13 +6,17 @@ a world from its TOML description (``khepera.world``), the learner's robot (``si
 
 Motion models (``Physics``):
 
-- ``KINEMATIC``: exact differential-drive arcs (``khepera.kinematics.integrate``). Collisions
-  are PyBullet closest-point queries between the robot's cylinder and the world's static
-  compound body and the other robots: one broad query per move with distance = the move's
-  travel + a margin; only when something is that close does the move advance conservatively
-  (by the free distance) and bisect the last step, so it stops at contact (within
-  ``CONTACT_GAP``) and never passes through anything. A stopped robot's wheels stall for the
-  rest of that move (encoders count only the travel made). Nothing is stepped by PyBullet.
+- ``KINEMATIC``: exact differential-drive arcs (``khepera.kinematics.integrate``). Collisions:
+  one broad-phase query per move (PyBullet ``getOverlappingObjects`` for the static bodies,
+  centre distance for the other robots) with distance = the move's travel + a margin; only
+  when something is that close do ``getClosestPoints`` queries let the move advance
+  conservatively (by the free distance) and bisect the last step, so it stops at contact
+  (within ``CONTACT_GAP``) and never passes through anything. A stopped robot's wheels stall
+  for the rest of that move (encoders count only the travel made). In the open world nothing
+  is queried. Nothing is stepped by PyBullet. Each robot is a convex cylinder (for the
+  queries) plus a triangle-mesh shell that the IR rays hit (ray casts against a mesh are
+  ~3x cheaper than against a convex shape). The moving robots update their reflex every
+  ``mover_period`` (world file, 0.256 s in the arena) and cast one ray per sensor.
 - ``DYNAMIC``: the URDF robot with its two wheel joints under VELOCITY_CONTROL, Coulomb
   friction (wheels 1.0, floor 1.0, support spheres 0), contacts; physics time step
   ``PHYSICS_DT`` = 4 ms (it divides the thesis' control steps of 1.024 and 0.256 s exactly;
@@ -71,7 +75,7 @@ BROAD_MARGIN = 2e-3  # m, added to a move's travel for the broad collision query
 FREE_QUERY = 0.05  # m, smallest radius of a broad-phase query (see _Agent._broad)
 MIN_ADVANCE_T = 1e-3  # s, below this a conservative advance switches to try-and-bisect
 BISECT_ITERATIONS = 8
-MOVER_IR_RAYS = 3  # rays per sensor of the moving robots (they only need to avoid things)
+MOVER_IR_RAYS = 1  # rays per sensor of the moving robots: they only avoid things (speed)
 ESCAPE_AFTER = 1.0  # s a mover may be stuck before it turns away at random
 ESCAPE_SPEED = 6  # units, turn-in-place speed of the escape rule
 LEARNER_RGBA = (0.15, 0.35, 0.85, 1.0)
@@ -179,7 +183,7 @@ class _Agent:
             # Two bodies per kinematic robot: the convex cylinder above answers closest-point
             # queries; a triangle-mesh shell of the same cylinder is what IR rays hit (a ray
             # against a convex shape costs a GJK cast, against a mesh a cheap BVH walk, and
-            # every ray starts next to its own robot). Rays only see collision group 1.
+            # every ray starts next to its own robot). Rays only see RAY_GROUP.
             pb.setCollisionFilterGroupMask(self.body, -1, SOLID_GROUP, SOLID_GROUP,
                                            physicsClientId=cid)
             shell = mesh_shape(pb, cid, cylinder_mesh(r, h, 0.003))
@@ -529,7 +533,7 @@ class Simulation:
         w = self.world
         self._step = 0  # physics steps (dynamic)
         kinematic = self.physics is Physics.KINEMATIC
-        self._built = build_world(w, pb, cid, floor_collision=not kinematic, ray_twins=kinematic)
+        self._built = build_world(w, pb, cid, floor_collision=not kinematic)
         streams = [np.random.default_rng(s)
                    for s in np.random.SeedSequence(self.seed).spawn(3 + 3 * len(w.movers))]
         p = self.params
@@ -645,8 +649,8 @@ class Simulation:
             to = np.concatenate([r[1] for r in rays])
         n_all = len(frm)
         if self.physics is Physics.KINEMATIC:
-            # RAY_GROUP only: the mesh twins of walls and obstacles and the robots' mesh shells;
-            # a ray starts outside its own shell, so every hit is something else
+            # RAY_GROUP only: walls, obstacles and the robots' mesh shells; a ray starts
+            # outside its own shell, so every hit is something else
             res = pb.rayTestBatch(frm, to, numThreads=1, collisionFilterMask=RAY_GROUP,
                                   physicsClientId=self._cid)
             fracs = np.fromiter(map(_FRACTION, res), dtype=float, count=n_all)

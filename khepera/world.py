@@ -330,7 +330,7 @@ FLOOR_RGBA = (0.92, 0.92, 0.9, 1.0)
 
 Vec3 = tuple[float, float, float]
 
-MESH_SEGMENTS = 48  # around a cylinder or a sphere; faces within 0.1 mm of a 5 cm radius
+MESH_SEGMENTS = 48  # around a cylinder mesh: faces within 0.06 mm of a 27.5 mm radius
 
 
 def cylinder_mesh(radius: float, height: float, z0: float = 0.0, n: int = MESH_SEGMENTS):
@@ -348,44 +348,6 @@ def cylinder_mesh(radius: float, height: float, z0: float = 0.0, n: int = MESH_S
     for k in range(n):
         a0, a1, b0, b1 = 2 * k, 2 * k + 1, 2 * ((k + 1) % n), 2 * ((k + 1) % n) + 1
         idx += [a0, b0, b1, a0, b1, a1, 2 * n, b0, a0, 2 * n + 1, a1, b1]
-    return verts, idx
-
-
-def sphere_mesh(radius: float, n: int = MESH_SEGMENTS):
-    """Closed triangle mesh (vertices, indices) of a sphere centred at the origin."""
-    n_lat = n // 2
-    rv = radius / math.cos(math.pi / n)
-    verts = [[0.0, 0.0, -rv]]
-    for i in range(1, n_lat):
-        phi = -math.pi / 2 + math.pi * i / n_lat
-        for k in range(n):
-            a = 2 * math.pi * k / n
-            verts.append([rv * math.cos(phi) * math.cos(a), rv * math.cos(phi) * math.sin(a),
-                          rv * math.sin(phi)])
-    verts.append([0.0, 0.0, rv])
-    top = len(verts) - 1
-
-    def ring(i, k):
-        return 1 + (i - 1) * n + (k % n)
-
-    idx = []
-    for k in range(n):
-        idx += [0, ring(1, k + 1), ring(1, k)]
-        idx += [top, ring(n_lat - 1, k), ring(n_lat - 1, k + 1)]
-        for i in range(1, n_lat - 1):
-            idx += [ring(i, k), ring(i, k + 1), ring(i + 1, k + 1),
-                    ring(i, k), ring(i + 1, k + 1), ring(i + 1, k)]
-    return verts, idx
-
-
-def box_mesh(half):
-    """Closed triangle mesh (vertices, indices) of a box with half extents ``half``."""
-    hx, hy, hz = half
-    verts = [[sx * hx, sy * hy, sz * hz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
-    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
-    idx = []
-    for a, b, c, d in quads:
-        idx += [a, b, c, a, c, d]
     return verts, idx
 
 
@@ -414,26 +376,20 @@ class BuiltWorld:
 
     floor: int
     statics: list[int]  # one static body per wall and obstacle, in file order (walls first)
-    ray_twins: list[int]  # their triangle-mesh twins that IR rays hit (kinematic model)
 
 
 RAY_GROUP = 1  # collision group of what IR rays see in the kinematic model
-SOLID_GROUP = 2  # collision group of the convex bodies that closest-point queries use
+SOLID_GROUP = 2  # collision group of the robots' convex bodies (closest-point queries only)
 
 
-def build_world(world: World, pb, cid: int, floor_collision: bool = True,
-                ray_twins: bool = False) -> BuiltWorld:
+def build_world(world: World, pb, cid: int, floor_collision: bool = True) -> BuiltWorld:
     """Create the world's bodies in PyBullet client ``cid`` (``pb`` is the pybullet module).
 
     One static body (collision + coloured visual) per wall and obstacle: separate bodies keep
     the broad phase effective for ray tests (a compound body spanning the arena makes every
     ray test every child). The floor is a plane, with collision only if ``floor_collision``
     (the kinematic model needs none, and a plane costs every ray a narrow-phase test).
-
-    With ``ray_twins`` (the kinematic model) each static body gets a triangle-mesh twin in
-    collision group RAY_GROUP and the convex bodies move to SOLID_GROUP: a ray against a
-    convex shape costs a GJK cast, against a mesh a cheap BVH walk, so the rays (cast with
-    mask RAY_GROUP) see the twins and the closest-point queries use the convex bodies.
+    The static bodies are in collision group RAY_GROUP, which the kinematic model's rays see.
     """
     kw = {"physicsClientId": cid}
     extent = 6.0 if world.bounds is None else max(world.bounds.size) + 1.0
@@ -463,7 +419,7 @@ def build_world(world: World, pb, cid: int, floor_collision: bool = True,
             q = (0.0, 0.0, math.sin(ob.yaw / 2), math.cos(ob.yaw / 2))
             shapes.append((pb.GEOM_BOX, {"halfExtents": half}, (x, y, half[2]), q, WALL_RGBA))
 
-    statics, twins = [], []
+    statics = []
     for typ, args, pos, orn, rgba in shapes:
         col = pb.createCollisionShape(typ, **args, **kw)
         vis_args = dict(args)
@@ -473,17 +429,6 @@ def build_world(world: World, pb, cid: int, floor_collision: bool = True,
         body = pb.createMultiBody(0, col, vis, basePosition=list(pos), baseOrientation=list(orn),
                                   **kw)
         pb.changeDynamics(body, -1, lateralFriction=0.5, **kw)
+        pb.setCollisionFilterGroupMask(body, -1, RAY_GROUP, 0xFFFF, **kw)
         statics.append(body)
-        if ray_twins:
-            pb.setCollisionFilterGroupMask(body, -1, SOLID_GROUP, SOLID_GROUP, **kw)
-            if typ == pb.GEOM_BOX:
-                mesh = box_mesh(args["halfExtents"])
-            elif typ == pb.GEOM_SPHERE:
-                mesh = sphere_mesh(args["radius"])
-            else:
-                mesh = cylinder_mesh(args["radius"], args["height"], -args["height"] / 2)
-            twin = pb.createMultiBody(0, mesh_shape(pb, cid, mesh), -1, basePosition=list(pos),
-                                      baseOrientation=list(orn), **kw)
-            pb.setCollisionFilterGroupMask(twin, -1, RAY_GROUP, RAY_GROUP, **kw)
-            twins.append(twin)
-    return BuiltWorld(floor=floor, statics=statics, ray_twins=twins)
+    return BuiltWorld(floor=floor, statics=statics)

@@ -367,21 +367,29 @@ class ListMoments:
     Scc: np.ndarray
 
     @classmethod
-    def of(cls, V: np.ndarray, C: np.ndarray, s: np.ndarray, N: int) -> ListMoments:
+    def of(cls, V: np.ndarray, C: np.ndarray, s: np.ndarray, N: int,
+           weights: np.ndarray | None = None) -> ListMoments:
+        """The sums over each neuron's list; ``weights`` (n,) weigh every sample in Scv, Svv
+        and Scc (n_r still counts samples), e.g. 1 / (eps + v^T P v) for normalised LMS."""
         def per_neuron(x):  # (n, q) -> (N, q) sums by winner
             return np.column_stack([np.bincount(s, weights=x[:, k], minlength=N)
                                     for k in range(x.shape[1])])
 
-        cv = (C[:, :, None] * V[:, None, :]).reshape(-1, 4)
-        vv = (V[:, :, None] * V[:, None, :]).reshape(-1, 4)
+        Cw = C if weights is None else C * weights[:, None]
+        cv = (Cw[:, :, None] * V[:, None, :]).reshape(-1, 4)
+        vv = ((V if weights is None else V * weights[:, None])[:, :, None]
+              * V[:, None, :]).reshape(-1, 4)
         return cls(n_r=np.bincount(s, minlength=N).astype(float),
                    Scv=per_neuron(cv).reshape(N, 2, 2), Svv=per_neuron(vv).reshape(N, 2, 2),
-                   Scc=np.bincount(s, weights=np.sum(C * C, axis=1), minlength=N))
+                   Scc=np.bincount(s, weights=np.sum(Cw * C, axis=1), minlength=N))
 
-    def corrections(self, M: np.ndarray, rho: float) -> np.ndarray:
-        """rho / n_r sum_list (c - M_r v) v^T = rho (Scv - M_r Svv) / n_r (eq. 38 / n_r)."""
-        return rho * (self.Scv - M @ self.Svv) / np.where(self.n_r > 0, self.n_r, 1.0)[:, None,
-                                                                                         None]
+    def corrections(self, M: np.ndarray, rho: float, P: np.ndarray | None = None) -> np.ndarray:
+        """rho / n_r sum_list (c - M_r v) v^T = rho (Scv - M_r Svv) / n_r (eq. 38 / n_r);
+        with the diagonal preconditioner ``P`` (2,) of :func:`learning.online.m_preconditioner`
+        rho / n_r sum_list (c - M_r v) (P v)^T (the "scaled"/"nlms" remedies)."""
+        dM = rho * (self.Scv - M @ self.Svv) / np.where(self.n_r > 0, self.n_r, 1.0)[:, None,
+                                                                                        None]
+        return dM if P is None else dM * np.asarray(P, dtype=float)[None, None, :]
 
     def mse(self, M: np.ndarray) -> float:
         """Mean over samples of |c - M_s v|^2 [units^2]."""
@@ -402,8 +410,8 @@ def mean_corrections(M: np.ndarray, V: np.ndarray, C: np.ndarray, s: np.ndarray,
         M, rho)
 
 
-def _bgd_update(M, mom: ListMoments, lattice, sigma_m, rho, phi, lls) -> np.ndarray:
-    dM = mom.corrections(M, rho)
+def _bgd_update(M, mom: ListMoments, lattice, sigma_m, rho, phi, lls, P=None) -> np.ndarray:
+    dM = mom.corrections(M, rho, P)
     dMs, defined = smooth(lattice, mom.n_r, sigma_m, dM.reshape(len(M), 4), lls)
     return M + phi * np.where(defined[:, None, None], dMs.reshape(-1, 2, 2), 0.0)  # eq. 40
 
@@ -417,6 +425,58 @@ def bgd_step(M: np.ndarray, V: np.ndarray, C: np.ndarray, s: np.ndarray, n_r: np
     Returns the new M."""
     mom = ListMoments.of(np.asarray(V, float), np.asarray(C, float), s, len(M))
     return _bgd_update(M, mom, lattice, sigma_m, rho, phi, lls)
+
+
+M_RULES = ("lms", "scaled", "nlms")
+M_FITS = ("gd", "lstsq")
+
+
+def m_moments(V: np.ndarray, C: np.ndarray, s: np.ndarray, N: int, m_rule: str = "lms",
+              d_scale: float = 0.1, eps: float = 1e-6) -> tuple[ListMoments, np.ndarray | None]:
+    """The list moments and preconditioner P that the M rule ``m_rule`` descends with.
+
+    "lms" (eq. 38, faithful): plain sums, P None. "scaled": plain sums, P = diag(1/d_scale^2,
+    1), i.e. Widrow-Hoff on scaled inputs v' = [v_d / d_scale, v_a] with M kept in raw units
+    (M' = M S, as in :mod:`learning.online`). "nlms": as "scaled" with every sample weighted
+    by 1 / (eps + v^T P v) = 1 / (eps + |v'|^2): the batch mean of the online NLMS step.
+    """
+    from .online import m_preconditioner
+
+    if m_rule not in M_RULES:
+        raise ValueError(f"batch m_rule {m_rule!r} must be one of {', '.join(M_RULES)}")
+    P = None if m_rule == "lms" else m_preconditioner(m_rule, d_scale)
+    weights = None
+    if m_rule == "nlms":
+        weights = 1.0 / (eps + V ** 2 @ P)
+    return ListMoments.of(V, C, s, N, weights), P
+
+
+def lstsq_M(M: np.ndarray, mom: ListMoments, lattice: Lattice, sigma_m: float | None,
+            d_scale: float = 0.1, ridge: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form M: per neuron s the weighted least-squares fit of c ~ M_s v over the lists of
+    its lattice neighbourhood, sample weights h_sigma'(r, s) (eq. 14; ``sigma_m`` 0/None: its
+    own list only) times the moments' own weights. This is the minimum that batch gradient
+    descent (eqs. 38-40) with Nadaraya-Watson smoothing approaches.
+
+    On scaled inputs v' = [v_d / d_scale, v_a] with a ridge ``ridge`` (per sample) that pulls
+    M' = M S towards the current M' where the data do not determine it (the samples of a
+    neuron's list are nearly parallel): in raw units
+        M_s = (B_s + ridge M_s,old S^2) (A_s + ridge S^2)^-1,  S = diag(d_scale, 1),
+    A_s = sum h Svv / sum h n, B_s = sum h Scv / sum h n. Returns (new M, mask of neurons with
+    data in their kernel); the others keep M.
+    """
+    N = len(M)
+    Z = np.concatenate([mom.Svv.reshape(N, 4), mom.Scv.reshape(N, 4), mom.n_r[:, None]], axis=1)
+    R = apply_kernel(lattice, sigma_m, Z)
+    W = R[:, 8]
+    defined = W > 0
+    safe = np.where(defined, W, 1.0)[:, None, None]
+    S2 = np.array([d_scale * d_scale, 1.0])
+    A = R[:, :4].reshape(N, 2, 2) / safe + ridge * np.diag(S2)[None]
+    B = R[:, 4:8].reshape(N, 2, 2) / safe + ridge * M * S2[None, None, :]
+    # M A = B with A symmetric:  A M^T = B^T
+    new = np.swapaxes(np.linalg.solve(A, np.swapaxes(B, 1, 2)), 1, 2)
+    return np.where(defined[:, None, None], new, M), defined
 
 
 def kmeans(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float, iterations: int):
@@ -457,15 +517,30 @@ class BatchTrainer:
     schedule); ``m_init_scale`` the spread [units/m, units/rad] of the small random initial M;
     ``seed``. The map is trained first (``iterations``), then M with w fixed.
 
+    Remedies for the bad conditioning of eq. 38 on raw [m, rad] inputs (SPEC §4-5), off by
+    default: ``m_rule`` "lms" (faithful), "scaled" or "nlms" (Widrow-Hoff / normalised LMS on
+    v' = [v_d / d_scale, v_a], M kept in raw units; see :func:`m_moments`), ``d_scale`` [m],
+    ``nlms_eps``; ``m_fit`` "gd" (batch gradient descent, ``bgd_iterations`` iterations) or
+    "lstsq" (one closed-form weighted least-squares fit per neuron, :func:`lstsq_M`, with
+    the neighbourhood h at the END of the sigma_m schedule, Nadaraya-Watson weights whatever
+    ``lls`` says, and ``ridge``; rho, phi and bgd_iterations are then unused).
+
     Learned: ``som_`` (the ExtendedSOM), ``w_``, ``M_``, ``history_`` (list of dicts per
-    iteration: phase, iteration, sigma, phi, qe [Q units], dw and dM (RMS change per neuron),
-    mse_c [units^2] the mean squared error of c = M_s v).
+    iteration: phase "map", "bgd" or "lstsq", iteration, sigma, phi, qe [Q units], dw and dM
+    (RMS change per neuron), mse_c [units^2] the mean squared error of c = M_s v).
     """
 
     def __init__(self, som_params=None, iterations: int = 50, sigma=(0.8, 0.1345),
                  lls: bool = True, bgd_iterations: int = 250, sigma_m=(0.6, 0.38),
                  rho: float = 0.08, phi=0.07, kmeans: bool = False, m_init_scale: float = 0.1,
-                 seed: int = 0, verbose: bool = False):
+                 seed: int = 0, verbose: bool = False, m_rule: str = "lms",
+                 d_scale: float = 0.1, nlms_eps: float = 1e-6, m_fit: str = "gd",
+                 ridge: float = 1e-3):
+        self.m_rule = m_rule
+        self.d_scale = d_scale
+        self.nlms_eps = nlms_eps
+        self.m_fit = m_fit
+        self.ridge = ridge
         self.som_params = som_params
         self.iterations = iterations
         self.sigma = sigma
@@ -496,6 +571,15 @@ class BatchTrainer:
         n_it, n_bgd = int(self.iterations), int(self.bgd_iterations)
         if n_it < 0 or n_bgd < 0:
             raise ValueError("iterations and bgd_iterations must be >= 0")
+        if self.m_rule not in M_RULES:
+            raise ValueError(f"batch m_rule {self.m_rule!r} must be one of {', '.join(M_RULES)}")
+        if self.m_fit not in M_FITS:
+            raise ValueError(f"batch m_fit {self.m_fit!r} must be one of {', '.join(M_FITS)}")
+        for name in ("d_scale", "nlms_eps", "ridge"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not (
+                    math.isfinite(v) and v > 0):
+                raise ValueError(f"batch {name}={v!r} must be a positive number")
         s0, s1 = (0.0, 0.0) if self.kmeans else _as_pair(self.sigma, "sigma")
         sig = exp_schedule(s0, s1, n_it)
         sig_m = exp_schedule(*_as_pair(self.sigma_m, "sigma_m"), n_bgd)
@@ -515,8 +599,22 @@ class BatchTrainer:
         s, n_r, _ = assign(w, V, K, b, g)  # w is fixed from here on: the lists are too
         qe = quantisation_error(w, V, s, b, g)
         mom = ListMoments.of(V, C, s, len(w))
+        mom_fit, P = m_moments(V, C, s, len(w), self.m_rule, float(self.d_scale),
+                               float(self.nlms_eps))
+        if self.m_fit == "lstsq":
+            sigma_end = _as_pair(self.sigma_m, "sigma_m")[1]
+            new, _ = lstsq_M(M, mom_fit, lattice, sigma_end, float(self.d_scale),
+                             float(self.ridge))
+            dM = float(np.sqrt(np.mean(np.sum((new - M) ** 2, axis=(1, 2)))))
+            M = new
+            history.append({"phase": "lstsq", "iteration": 0, "sigma": sigma_end, "phi": None,
+                            "qe": qe, "dw": 0.0, "dM": dM, "mse_c": mom.mse(M)})
+            self._report(history[-1])
+            if callback:
+                callback("lstsq", 0, w, M)
+            n_bgd = 0
         for it in range(n_bgd):
-            new = _bgd_update(M, mom, lattice, sig_m[it], self.rho, phis[it], self.lls)
+            new = _bgd_update(M, mom_fit, lattice, sig_m[it], self.rho, phis[it], self.lls, P)
             if not np.all(np.isfinite(new)) or np.abs(new).max() > 1e12:
                 raise ValueError(f"batch gradient descent diverged at iteration {it} (rho "
                                  f"{self.rho}, phi {phis[it]:g}): use a smaller rho or phi")

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import khepera
+from khepera.interface import check_speed
 from khepera.kinematics import odometry, wrap_angle
 from khepera.params import ENCODER_RESOLUTION, NOMINAL_AXLE_LENGTH, parse_overrides
 from khepera.render import save_map
@@ -65,6 +66,9 @@ def main(argv=None) -> int:
         params = parse_overrides(args.robot)
         physics = Physics.parse(args.physics)
         cmds = [parse_cmd(c) for c in args.cmd] if args.cmd else PATTERNS[args.pattern]
+        for left, right, _ in cmds:  # refuse bad speeds before anything runs
+            check_speed(left, params.speed_limit, "left speed")
+            check_speed(right, params.speed_limit, "right speed")
         out = Path(args.out)
         with Simulation(args.world, physics, params=params, seed=args.seed, gui=args.gui) as sim:
             robot = sim.robot

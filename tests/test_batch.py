@@ -221,3 +221,57 @@ def test_trainer_fits_an_extended_som():
     assert tr2.som_ is som
     with pytest.raises(ValueError, match="NaN"):
         BatchTrainer(p).fit(np.full((10, 2), np.nan), np.zeros((10, 2)))
+
+
+def _known_linear_map(n=1500, seed=6):
+    rng = np.random.default_rng(seed)
+    V = np.column_stack([rng.uniform(0.01, 0.16, n), rng.uniform(-1.5, 1.5, n)])
+    M_true = np.array([[120.0, -6.5], [120.0, 6.5]])  # ~ the Khepera's [units/m, units/rad]
+    return V, V @ M_true.T, M_true
+
+
+def test_bgd_remedies_recover_a_linear_map_where_faithful_lms_does_not():
+    V, C, M_true = _known_linear_map()
+    res = {}
+    for kw in (dict(m_rule="lms"), dict(m_rule="scaled"), dict(m_rule="nlms"),
+               dict(m_fit="lstsq")):
+        tr = BatchTrainer(None, iterations=5, sigma=(1.0, 0.5), bgd_iterations=200,
+                          sigma_m=(0.6, 0.38), rho=0.5, phi=1.0, seed=1, **kw)
+        tr.fit_arrays(V, C, 3, 3, 3, 1.0, 0.1)
+        res[kw.get("m_rule", kw.get("m_fit"))] = (tr.history_[-1]["mse_c"],
+                                                  np.abs(tr.M_ - M_true).max())
+    # eq. 38 on raw [m, rad]: the distance column (steps ~ d^2) is still far off after 200 it.
+    assert res["lms"][0] > 10.0 and res["lms"][1] > 50.0
+    for rule in ("scaled", "nlms"):  # the same iterations, rho and phi
+        assert res[rule][0] < 0.05 and res[rule][1] < 3.0
+    assert res["lstsq"][0] < 0.01 and res["lstsq"][1] < 1.5  # one closed-form step
+    assert tr.history_[-1]["phase"] == "lstsq"
+    with pytest.raises(ValueError, match="m_rule"):
+        BatchTrainer(None, m_rule="newton").fit_arrays(V, C, 3, 3, 3, 1.0, 0.1)
+    with pytest.raises(ValueError, match="m_fit"):
+        BatchTrainer(None, m_fit="svd").fit_arrays(V, C, 3, 3, 3, 1.0, 0.1)
+
+
+def test_lstsq_M_is_the_neighbourhood_weighted_least_squares_fit():
+    from learning.batch import ListMoments, lstsq_M
+
+    rng = np.random.default_rng(2)
+    V = np.column_stack([rng.uniform(0.01, 0.16, 120), rng.uniform(-2, 2, 120)])
+    C = rng.normal(size=(120, 2)) * 10
+    s = rng.integers(0, 4, 120)
+    s[:3] = 0  # neuron 3 (the last) gets no samples of its own
+    s[s == 3] = 2
+    lat = Lattice(2, 2)
+    M0 = rng.normal(size=(4, 2, 2))
+    mom = ListMoments.of(V, C, s, 4)
+    M, defined = lstsq_M(M0, mom, lat, 0.8, ridge=1e-12)
+    assert defined.all()
+    for r in range(4):  # by hand: rows weighted by sqrt(h(r, s_sample))
+        h = np.exp(-np.sum((lat.coords[s] - lat.coords[r]) ** 2, axis=1) / (2 * 0.8 ** 2))
+        sol, *_ = np.linalg.lstsq(V * np.sqrt(h)[:, None], C * np.sqrt(h)[:, None], rcond=None)
+        assert np.allclose(M[r], sol.T, rtol=1e-6, atol=1e-6)
+    # no neighbourhood: an empty neuron keeps its M; the ridge pulls towards the old M
+    M1, defined = lstsq_M(M0, mom, lat, None, ridge=1e-3)
+    assert not defined[3] and np.array_equal(M1[3], M0[3])
+    M2, _ = lstsq_M(M0, mom, lat, None, ridge=1e6)
+    assert np.allclose(M2[defined], M0[defined], atol=1e-3)
