@@ -429,6 +429,7 @@ def bgd_step(M: np.ndarray, V: np.ndarray, C: np.ndarray, s: np.ndarray, n_r: np
 
 M_RULES = ("lms", "scaled", "nlms")
 M_FITS = ("gd", "lstsq")
+M_PRIORS = ("current", "global")
 
 
 def m_moments(V: np.ndarray, C: np.ndarray, s: np.ndarray, N: int, m_rule: str = "lms",
@@ -452,20 +453,32 @@ def m_moments(V: np.ndarray, C: np.ndarray, s: np.ndarray, N: int, m_rule: str =
 
 
 def lstsq_M(M: np.ndarray, mom: ListMoments, lattice: Lattice, sigma_m: float | None,
-            d_scale: float = 0.1, ridge: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+            d_scale: float = 0.1, ridge: float = 1e-3,
+            prior: str = "current") -> tuple[np.ndarray, np.ndarray]:
     """Closed-form M: per neuron s the weighted least-squares fit of c ~ M_s v over the lists of
     its lattice neighbourhood, sample weights h_sigma'(r, s) (eq. 14; ``sigma_m`` 0/None: its
-    own list only) times the moments' own weights. This is the minimum that batch gradient
-    descent (eqs. 38-40) with Nadaraya-Watson smoothing approaches.
+    own list only) times the moments' own weights: the minimiser, in one step, of the local
+    squared error of c that batch gradient descent (eqs. 38-40) descends iteratively.
 
     On scaled inputs v' = [v_d / d_scale, v_a] with a ridge ``ridge`` (per sample) that pulls
     M' = M S towards the current M' where the data do not determine it (the samples of a
     neuron's list are nearly parallel): in raw units
         M_s = (B_s + ridge M_s,old S^2) (A_s + ridge S^2)^-1,  S = diag(d_scale, 1),
-    A_s = sum h Svv / sum h n, B_s = sum h Scv / sum h n. Returns (new M, mask of neurons with
-    data in their kernel); the others keep M.
+    A_s = sum h Svv / sum h n, B_s = sum h Scv / sum h n. ``prior`` "current": the ridge pulls
+    towards the current M and neurons without data in their kernel keep it (continuing
+    training, case 5.6); "global": towards the one least-squares M of all samples, which also
+    replaces M of the neurons without data (pre-training from a random M: an empty neuron
+    with a random M near 0 would command [0, 0], and no sample would ever reach it online).
+    Returns (new M, mask of neurons with data in their kernel).
     """
     N = len(M)
+    if prior not in M_PRIORS:
+        raise ValueError(f"lstsq prior {prior!r} must be one of {', '.join(M_PRIORS)}")
+    if prior == "global":
+        n_all = max(mom.n_r.sum(), 1.0)
+        A_g = mom.Svv.sum(axis=0) / n_all + ridge * np.diag([d_scale * d_scale, 1.0])
+        M_g = np.linalg.solve(A_g, (mom.Scv.sum(axis=0) / n_all).T).T
+        M = np.broadcast_to(M_g, M.shape)
     Z = np.concatenate([mom.Svv.reshape(N, 4), mom.Scv.reshape(N, 4), mom.n_r[:, None]], axis=1)
     R = apply_kernel(lattice, sigma_m, Z)
     W = R[:, 8]
@@ -523,7 +536,8 @@ class BatchTrainer:
     ``nlms_eps``; ``m_fit`` "gd" (batch gradient descent, ``bgd_iterations`` iterations) or
     "lstsq" (one closed-form weighted least-squares fit per neuron, :func:`lstsq_M`, with
     the neighbourhood h at the END of the sigma_m schedule, Nadaraya-Watson weights whatever
-    ``lls`` says, and ``ridge``; rho, phi and bgd_iterations are then unused).
+    ``lls`` says, ``ridge`` and ``lstsq_prior`` "current"/"global"; rho, phi and
+    bgd_iterations are then unused).
 
     Learned: ``som_`` (the ExtendedSOM), ``w_``, ``M_``, ``history_`` (list of dicts per
     iteration: phase "map", "bgd" or "lstsq", iteration, sigma, phi, qe [Q units], dw and dM
@@ -535,7 +549,8 @@ class BatchTrainer:
                  rho: float = 0.08, phi=0.07, kmeans: bool = False, m_init_scale: float = 0.1,
                  seed: int = 0, verbose: bool = False, m_rule: str = "lms",
                  d_scale: float = 0.1, nlms_eps: float = 1e-6, m_fit: str = "gd",
-                 ridge: float = 1e-3):
+                 ridge: float = 1e-3, lstsq_prior: str = "current"):
+        self.lstsq_prior = lstsq_prior
         self.m_rule = m_rule
         self.d_scale = d_scale
         self.nlms_eps = nlms_eps
@@ -604,7 +619,7 @@ class BatchTrainer:
         if self.m_fit == "lstsq":
             sigma_end = _as_pair(self.sigma_m, "sigma_m")[1]
             new, _ = lstsq_M(M, mom_fit, lattice, sigma_end, float(self.d_scale),
-                             float(self.ridge))
+                             float(self.ridge), self.lstsq_prior)
             dM = float(np.sqrt(np.mean(np.sum((new - M) ** 2, axis=(1, 2)))))
             M = new
             history.append({"phase": "lstsq", "iteration": 0, "sigma": sigma_end, "phi": None,

@@ -208,8 +208,9 @@ def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> di
                     snapshots[step] = som.w_.copy()
                 if not record["curve"]["step"] or record["curve"]["step"][-1] != step:
                     pose = robot.pose
+                    trace: list = []
                     ev = evaluate(sim, command, targets, case.t, start_pose, case.cap_base,
-                                  case.cap_per_m, fuse)
+                                  case.cap_per_m, fuse, trace)
                     robot.place(*pose)
                     c = record["curve"]
                     c["step"].append(step)
@@ -275,6 +276,12 @@ def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> di
                 np.savez_compressed(out / "runs" / f"run_{cfg.run}_lattice.npz",
                                     steps=np.array(sorted(snapshots)),
                                     w=np.array([snapshots[s] for s in sorted(snapshots)]))
+            # the last evaluation's path, and the world as it was then
+            np.savez_compressed(out / "runs" / f"run_{cfg.run}_trajectory.npz",
+                                path=np.array(trace, dtype=float), targets=targets,
+                                start=np.array(start_pose), step=step)
+            if cfg.run == 0:
+                sim.snapshot_png(out / "snapshot_run0.png")
     return record
 
 

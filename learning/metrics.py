@@ -44,14 +44,17 @@ def step_cap(distance_m: float, base: int, per_m: float) -> int:
 def evaluate(sim, command: Callable, targets: np.ndarray, t: float,
              start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
              cap_base: int = 100, cap_per_m: float = 100.0,
-             fuse: Callable | None = None) -> Evaluation:
+             fuse: Callable | None = None, trace: list | None = None) -> Evaluation:
     """Send ``sim.robot`` from ``start_pose`` to each target in turn with ``command(u)``.
 
     ``fuse(c, proximity)`` (optional) turns the homing command into the executed one (case 6);
-    arrival is always decided by the homing command being [0, 0].
+    arrival is always decided by the homing command being [0, 0]. ``trace`` (optional list)
+    receives the robot's (x, y) after every step, NaN rows between targets.
     """
     robot, sensors = sim.robot, sim.sensors
     robot.place(*start_pose)
+    if trace is not None:
+        trace.append(start_pose[:2])
     errors, total_steps, total_dist, capped, contact = [], 0, 0.0, 0, 0
     previous = start_pose[:2]
     for target in np.asarray(targets, float):
@@ -70,8 +73,12 @@ def evaluate(sim, command: Callable, targets: np.ndarray, t: float,
                 c = fuse(c, robot.read_proximity())
             robot.drive(c[0], c[1], t)
             steps += 1
+            if trace is not None:
+                trace.append(robot.pose[:2])
             contact += bool(robot.in_contact)
         x, y, _ = robot.pose
+        if trace is not None:
+            trace.append((math.nan, math.nan))
         errors.append(math.hypot(target[0] - x, target[1] - y))
         total_steps += steps
         total_dist += dist

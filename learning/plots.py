@@ -79,3 +79,27 @@ def plot_lattice(steps, W: np.ndarray, X: int, Y: int, path: Path, title: str = 
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def plot_trajectory(data, world: str, path: Path, title: str = "") -> Path:
+    """The robot's path during one evaluation (``data`` from run_K_trajectory.npz: path (n, 2)
+    with NaN rows between targets, targets (n_eval, 2), start pose) over a top-down map."""
+    from khepera.render import plot_map
+    from khepera.world import load_world
+
+    fig, ax = plt.subplots(figsize=(7, 7))
+    w = load_world(world)
+    xy = np.asarray(data["path"], dtype=float)
+    targets = np.asarray(data["targets"], dtype=float)
+    pts = np.vstack([xy[np.isfinite(xy[:, 0])], targets])
+    extent = None
+    if w.bounds is None:
+        lo, hi = pts.min(axis=0) - 0.2, pts.max(axis=0) + 0.2
+        extent = (lo[0], hi[0], lo[1], hi[1])
+    plot_map(w, ax=ax, robots=[tuple(data["start"])], extent=extent, title=title)
+    ax.plot(xy[:, 0], xy[:, 1], "-", color="C0", lw=0.8, label="robot path")
+    ax.plot(targets[:, 0], targets[:, 1], "x", color="C3", ms=6, label="targets")
+    ax.legend(fontsize=8, loc="upper right")
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path

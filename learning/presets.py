@@ -64,6 +64,32 @@ _add(Case("5.3-nlms", "5.3 with normalised LMS and a 3 mm stop (the remedy)",
           som=dict(_NEIGHBOUR, **_REMEDY),
           thesis={"mpe_m": 0.004, "msd_steps_per_m": 35, "stable_after": 40000}))
 
+# Batch training's M fit has the same conditioning problem as the online rule: with the thesis'
+# rho x phi = 0.08 x 0.07 batch gradient descent barely moves M. The remedy fits M per neuron in
+# closed form (neighbourhood-weighted least squares, m_fit="lstsq"). After pre-training, the
+# thesis' online rates (eta 1 -> 0.2) undo a good start, so the remedied 5.4/5.5 keep w nearly
+# fixed (eta 0.02) and let the online rule refine M.
+_add(Case("5.4-nlms", "5.4 with a least-squares batch M fit, then online with the remedy",
+          som=dict(_SINGLE, **_REMEDY, eta0=0.02, eta1=0.02), pretrain="kmeans",
+          babble_samples=1681,
+          batch=dict(CASES["5.4"].batch, m_fit="lstsq"),
+          thesis=CASES["5.4"].thesis))
+_add(Case("5.5-nlms", "5.5 with a least-squares batch M fit, then online with the remedy",
+          som=dict(_NEIGHBOUR, **_REMEDY, eta0=0.02, eta1=0.02), pretrain="lls",
+          babble_samples=1681,
+          batch=dict(CASES["5.5"].batch, m_fit="lstsq", lstsq_prior="global"),
+          thesis=CASES["5.5"].thesis))
+_add(Case("5.6-nlms", "5.6 with a least-squares batch M fit and the 3 mm stop",
+          som=dict(_NEIGHBOUR, **_REMEDY), batch_every=500,
+          batch=dict(CASES["5.6"].batch, m_fit="lstsq"), thesis=CASES["5.6"].thesis))
+# Beyond the thesis (target: MPE <= 0.003 m and MSD <= 12 steps/m by 20000 steps; the floor is
+# ~6-8 steps/m, SPEC §7): online learning with the remedy gets there by 20000 steps; batch
+# learning while homing with the least-squares fit gets there within a few thousand.
+_add(Case("fast", "beyond the thesis: batch learning every 250 samples, lstsq M, 100 + 100 it.",
+          som=dict(_NEIGHBOUR, **_REMEDY), batch_every=250,
+          batch=dict(CASES["5.6"].batch, m_fit="lstsq", iterations=100, bgd_iterations=100),
+          thesis={"mpe_m": 0.003, "msd_steps_per_m": 12, "note": "this project's target"}))
+
 # -- chapter 6: learning among walls and moving robots ---------------------------------------------
 # K=30 b=1 g=0.001; t=0.256 s; Dmax=0.005; sigma 0.8->0.1345, sigma' 0.55->0.38; homing fused with
 # Braitenberg avoidance by summation (SPEC §6). Targets and evaluation targets are free points of

@@ -32,8 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of commands and noise")
     p.add_argument("--physics", default="kinematic", choices=("kinematic", "dynamic"))
     p.add_argument("--world", default="open", help="open, arena or a world FILE")
-    p.add_argument("--robot", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="robot parameter overrides (khepera.params.RobotParams)")
+    p.add_argument("--robot", action="append", default=[], metavar="KEY=VALUE",
+                   help="robot parameter override, repeatable (khepera.params.RobotParams)")
     p.add_argument("--t", type=float, default=1.024, help="step time [s] (default 1.024)")
     p.add_argument("--cmin", type=int, default=-20, help="smallest speed [units]")
     p.add_argument("--cmax", type=int, default=20, help="largest speed [units]")

@@ -6,8 +6,9 @@
     python scripts/reproduce.py --list
 
 Writes OUT/results.json (parameters, per-run curves, summary), OUT/models/run_K.h5 (trained
-maps), OUT/curves.png (MPE and MSD against time step) and OUT/lattice_run0.png (the lattice in
-the (x, y) and (d, a) planes at chosen steps).
+maps), OUT/curves.png (MPE and MSD against time step), OUT/lattice_run0.png (the lattice in
+the (x, y) and (d, a) planes at chosen steps), OUT/trajectory_run0.png (the robot's path in the
+last evaluation over a top-down map) and OUT/snapshot_run0.png (a rendered top-down view).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 
 from khepera.params import parse_overrides
 from learning.experiment import apply_settings, run_case
-from learning.plots import plot_curves, plot_lattice
+from learning.plots import plot_curves, plot_lattice, plot_trajectory
 from learning.presets import CASES
 
 
@@ -99,6 +100,10 @@ def main(argv: list[str] | None = None) -> int:
         p = case.som_params()
         plot_lattice(data["steps"], data["w"], p.X, p.Y, out / "lattice_run0.png",
                      title=f"case {case.name}, run 0: lattice w_r")
+    traj = out / "runs" / "run_0_trajectory.npz"
+    if traj.exists():
+        plot_trajectory(np.load(traj), case.world, out / "trajectory_run0.png",
+                        title=f"case {case.name}, run 0: last evaluation")
     print(f"wrote {out / 'results.json'}, {out / 'curves.png'}")
     return 130 if results["interrupted"] else 0
 

@@ -275,3 +275,9 @@ def test_lstsq_M_is_the_neighbourhood_weighted_least_squares_fit():
     assert not defined[3] and np.array_equal(M1[3], M0[3])
     M2, _ = lstsq_M(M0, mom, lat, None, ridge=1e6)
     assert np.allclose(M2[defined], M0[defined], atol=1e-3)
+    # prior "global": an empty neuron gets the least-squares M of all samples
+    Mg, _ = lstsq_M(M0, mom, lat, None, ridge=1e-12, prior="global")
+    sol, *_ = np.linalg.lstsq(V, C, rcond=None)
+    assert np.allclose(Mg[3], sol.T, rtol=1e-6, atol=1e-6)
+    with pytest.raises(ValueError, match="prior"):
+        lstsq_M(M0, mom, lat, None, prior="zero")

@@ -1,0 +1,70 @@
+#!/usr/bin/env python3
+"""Tabulate experiment results side by side with the thesis.
+
+    python scripts/results_table.py runs/5.2 runs/5.3 runs/apriori --steps 20000,40000,100000
+
+For each results directory (or results.json) and each requested step: mean and standard
+deviation over runs of MPE and MSD, the capped targets, and the thesis' figures. Markdown out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def load(path: Path) -> dict:
+    p = path / "results.json" if path.is_dir() else path
+    try:
+        return json.loads(p.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{p}: cannot read results ({exc})") from None
+
+
+def at_step(res: dict, step: int) -> tuple[np.ndarray, np.ndarray, int, int] | None:
+    mpe, msd, capped = [], [], 0
+    for r in res["runs"]:
+        c = r["curve"]
+        if step not in c["step"]:
+            return None
+        i = c["step"].index(step)
+        mpe.append(c["mpe_m"][i])
+        msd.append(c["msd_steps_per_m"][i])
+        capped += c["capped"][i]
+    return np.array(mpe), np.array(msd), capped, len(mpe)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("results", nargs="+", type=Path)
+    ap.add_argument("--steps", default=None, help="comma-separated steps (default: the last)")
+    args = ap.parse_args(argv)
+    try:
+        rows = ["| case | step | runs | MPE [m] | MSD [steps/m] | capped | thesis MPE / MSD |",
+                "|---|---|---|---|---|---|---|"]
+        for path in args.results:
+            res = load(path)
+            steps = ([int(s) for s in args.steps.split(",")] if args.steps
+                     else [res["summary"].get("step")])
+            th = res.get("thesis") or {}
+            ref = (f"{th['mpe_m']} / {th['msd_steps_per_m']}" if "mpe_m" in th else "-")
+            for step in steps:
+                got = at_step(res, step)
+                if got is None:
+                    continue
+                mpe, msd, capped, n = got
+                rows.append(f"| {res['case']} | {step} | {n} | {mpe.mean():.4f} ± {mpe.std():.4f}"
+                            f" | {msd.mean():.1f} ± {msd.std():.1f} | {capped} | {ref} |")
+    except (ValueError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print("\n".join(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,55 @@
+"""Command fusion of homing and avoidance (thesis §6.3) and learning in the arena."""
+
+import math
+
+import numpy as np
+
+from khepera.sim import Simulation
+from learning.fusion import Fusion
+from learning.presets import CASES
+from learning.som import ExtendedSOM
+
+
+def test_fusion_is_no_change_in_free_space():
+    f = Fusion(gain=4.0)
+    for c in [(20, 20), (-3, 7), (0, 0)]:
+        assert f(c, np.full(8, 30)) == c
+
+
+def test_fusion_adds_the_reflex_and_clamps():
+    f = Fusion(gain=4.0)
+    left, right = f((20, 20), [0, 0, 900, 900, 0, 0, 0, 0])  # obstacle dead ahead
+    assert left < 20 and right < 20
+    assert f((20, 20), [1023, 1023, 0, 0, 0, 0, 0, 0])[0] == 20  # clamped at cmax
+    left, right = f((10, 10), [0, 0, 0, 0, 800, 900, 0, 0])  # obstacle on the right
+    assert right > left
+
+
+def test_a_fused_learning_run_in_the_arena_stays_inside_and_moves():
+    case = CASES["6-nlms"]
+    som = ExtendedSOM(case.som_params(), seed=1)
+    fuse = Fusion(**case.fusion)
+    rng = np.random.default_rng(1)
+    with Simulation(world="arena", seed=1) as sim:
+        robot, sensors = sim.robot, sim.sensors
+        xmin, xmax, ymin, ymax = sim.bounds
+        target = sim.free_point(rng, 0.08)
+        travelled, contact, leg = 0.0, 0, 0
+        for _ in range(3000):
+            c = som.command(sensors.target_vector(target))
+            if c == (0, 0) or leg > 300:
+                target, leg = sim.free_point(rng, 0.08), 0
+                continue
+            c = fuse(c, robot.read_proximity())
+            before = robot.pose
+            sensors.begin_step()
+            robot.drive(c[0], c[1], case.t)
+            som.learn(sensors.displacement(), c)
+            x, y, _ = robot.pose
+            travelled += math.hypot(x - before[0], y - before[1])
+            contact += robot.in_contact
+            leg += 1
+            r = 0.0275 - 1e-3  # body radius, less a millimetre of contact tolerance
+            assert xmin + r <= x <= xmax - r and ymin + r <= y <= ymax - r
+        assert travelled > 5.0  # metres: it kept moving
+        assert contact < 1500
