@@ -295,16 +295,10 @@ def _int32(v) -> int:
 
 
 def _import_simulation():
-    """khepera.sim.Simulation, with PyBullet's build-time banner (C stderr) kept off stderr."""
-    sys.stderr.flush()
-    saved = os.dup(2)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 2)
-            from khepera.sim import Simulation
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
+    """khepera.sim.Simulation (imported late: the emulator's other uses need no PyBullet;
+    khepera._pybullet keeps PyBullet's build-time banner off stderr)."""
+    from khepera.sim import Simulation
+
     return Simulation
 
 

@@ -13,8 +13,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pybullet as pb
 
+from ._pybullet import pb
 from .world import ROBOT_RADIUS, World
 
 if TYPE_CHECKING:  # pragma: no cover

@@ -10,13 +10,18 @@ Motion models (``Physics``):
   one broad-phase query per move (PyBullet ``getOverlappingObjects`` for the static bodies,
   centre distance for the other robots) with distance = the move's travel + a margin; only
   when something is that close do ``getClosestPoints`` queries let the move advance
-  conservatively (by the free distance) and bisect the last step, so it stops at contact
-  (within ``CONTACT_GAP``) and never passes through anything. A stopped robot's wheels stall
-  for the rest of that move (encoders count only the travel made). In the open world nothing
-  is queried. Nothing is stepped by PyBullet. Each robot is a convex cylinder (for the
-  queries) plus a triangle-mesh shell that the IR rays hit (ray casts against a mesh are
-  ~3x cheaper than against a convex shape). The moving robots update their reflex every
-  ``mover_period`` (world file, 0.256 s in the arena) and cast one ray per sensor.
+  conservatively (by the free distance); within ``SLIDE_STEP`` of something the arc is
+  walked in short chords, each clipped by the half-planes of the closest points (sliding
+  contact: the part of the translation toward a contact is removed, the rest slides along
+  it; in a wedge the translation stops), so the robot stays ``CONTACT_GAP`` from what it
+  touches and never passes through anything; the rotation always happens (the body is a
+  cylinder). ``blocked`` = the move was deflected or stopped. Encoders of a sliding robot:
+  the wheels roll along the heading and slip sideways, i.e. they count the heading component
+  of the travel made plus the full turning (a head-on push stalls them, see ``_count_slide``).
+  In the open world nothing is queried. Nothing is stepped by PyBullet. Each robot is a convex
+  cylinder (for the queries) plus a triangle-mesh shell that the IR rays hit (ray casts
+  against a mesh are ~3x cheaper than against a convex shape). The moving robots update their
+  reflex every ``mover_period`` (world file, 0.256 s in the arena) and cast one ray per sensor.
 - ``DYNAMIC``: the URDF robot with its two wheel joints under VELOCITY_CONTROL, Coulomb
   friction (wheels 1.0, floor 1.0, support spheres 0), contacts; physics time step
   ``PHYSICS_DT`` = 4 ms (it divides the thesis' control steps of 1.024 and 0.256 s exactly;
@@ -47,11 +52,11 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
-import pybullet as pb
 
 import urdf
 
 from . import kinematics, sensors
+from ._pybullet import pb
 from .braitenberg import avoidance
 from .interface import Robot, SensorySystem, check_speed
 from .params import SPEED_TICK, RobotParams
@@ -73,8 +78,9 @@ CONTACT_GAP = 2e-4  # m, a kinematic robot stops this close (or closer) to what 
 CONTACT_EPS = 5e-4  # m, ``in_contact`` when closer than this
 BROAD_MARGIN = 2e-3  # m, added to a move's travel for the broad collision query
 FREE_QUERY = 0.05  # m, smallest radius of a broad-phase query (see _Agent._broad)
-MIN_ADVANCE_T = 1e-3  # s, below this a conservative advance switches to try-and-bisect
-BISECT_ITERATIONS = 8
+SLIDE_STEP = 0.005  # m, longest chord of a move near something (sliding, see _kin_piece)
+SLIDE_TURN = 0.2  # rad, most rotation per such chord
+PROJECTION_ROUNDS = 4  # successive projections onto the contacts' half-planes (_constrain)
 MOVER_IR_RAYS = 1  # rays per sensor of the moving robots: they only avoid things (speed)
 ESCAPE_AFTER = 1.0  # s a mover may be stuck before it turns away at random
 ESCAPE_SPEED = 6  # units, turn-in-place speed of the escape rule
@@ -138,6 +144,39 @@ def _urdf_for(params: RobotParams, directory: str) -> str:
     out = os.path.join(directory, "khepera.urdf")
     tree.write(out)
     return out
+
+
+def _constrain(dx: float, dy: float, pts) -> tuple[float, float]:
+    """Translation (dx, dy) [m] clipped so that it keeps ``CONTACT_GAP`` from every closest
+    point in ``pts`` (PyBullet tuples: normal on B [7] points from the obstacle to the robot,
+    distance [8]). Each point with unit normal n and gap g = max(distance - CONTACT_GAP, 0)
+    allows the half-plane {u : u . n >= -g}; both bodies are convex, so the whole obstacle lies
+    beyond that line and a straight move inside the half-planes never penetrates. A violated
+    half-plane is met by removing the excess along n (sliding along the contact); a few
+    rounds of successive projection, then, if that still violates one (a wedge), the move is
+    shortened along itself until it fits (the zero move always does)."""
+    cons = []
+    for q in pts:
+        nx, ny = q[7][0], q[7][1]
+        m2 = nx * nx + ny * ny
+        if m2 > 1e-12:
+            cons.append((nx, ny, m2, max(q[8] - CONTACT_GAP, 0.0)))
+    for _ in range(PROJECTION_ROUNDS):
+        ok = True
+        for nx, ny, m2, g in cons:
+            excess = -g - (dx * nx + dy * ny)
+            if excess > 1e-15:
+                dx += excess / m2 * nx
+                dy += excess / m2 * ny
+                ok = False
+        if ok:
+            return dx, dy
+    s = 1.0
+    for nx, ny, _, g in cons:
+        u = dx * nx + dy * ny
+        if u < -g:
+            s = min(s, g / -u)
+    return s * dx, s * dy
 
 
 class _Agent:
@@ -311,6 +350,25 @@ class _Agent:
                     best = q[8]
         return best
 
+    def _closest(self, pose, threshold: float) -> tuple[float, list]:
+        """(d, points): PyBullet closest points of the body at ``pose`` within ``threshold``
+        of the broad phase's colliders, and d = the smallest distance, or ``threshold`` if
+        none is that close (a lower bound of the clearance)."""
+        near = self._broad(pose, threshold)
+        if not near:
+            return threshold, []
+        x, y, th = pose
+        cid = self._cid
+        pb.resetBasePositionAndOrientation(self.body, (x, y, 0.0), _quat(th), physicsClientId=cid)
+        pts = []
+        for other in near:
+            pts += pb.getClosestPoints(self.body, other, threshold, physicsClientId=cid)
+        d = threshold
+        for q in pts:
+            if q[8] < d:
+                d = q[8]
+        return d, pts
+
     def in_contact(self) -> bool:
         if self.sim.physics is Physics.KINEMATIC:
             return self._clearance(self._pose, CONTACT_EPS) < CONTACT_EPS
@@ -332,13 +390,19 @@ class _Agent:
                 self._draw_noise()
                 self._next_tick = (math.floor(t / SPEED_TICK + 1e-9) + 1) * SPEED_TICK
             piece_end = min(end, self._next_tick)
-            if self._kin_piece(piece_end - t):
-                break
+            self._kin_piece(piece_end - t)
             t = piece_end
         self._sync()
 
-    def _kin_piece(self, dt: float) -> bool:
-        """One constant-speed piece of ``dt`` s with collision handling; True if stopped."""
+    def _kin_piece(self, dt: float) -> None:
+        """One constant-speed piece of ``dt`` s with collision handling and sliding contact.
+
+        Far from everything the exact arc is taken at once, or in conservative advances by
+        the free distance. Within ``SLIDE_STEP`` of something, the arc is walked in chords
+        of at most ``SLIDE_STEP`` (and ``SLIDE_TURN`` of rotation); each chord is clipped
+        by one half-plane per closest point found at its start (``_constrain``: the part of
+        the translation toward a contact is removed, the rest slides along it), so the robot
+        stays ``CONTACT_GAP`` away from what it touches; the rotation always happens."""
         vl, vr = self.v
         axle = self.params.axle_length
         speed = abs(0.5 * (vl + vr))
@@ -346,56 +410,74 @@ class _Agent:
         if speed == 0.0 or not (self._statics or self._others):
             self._pose = kinematics.integrate(pose, vl, vr, dt, axle)
             self._count(dt)
-            return False
+            return
+        omega = abs(vr - vl) / axle
+        h_slide = SLIDE_STEP / speed
+        if omega > 0.0:
+            h_slide = min(h_slide, SLIDE_TURN / omega)
         t = 0.0
-        d = self._clearance(pose, speed * dt + BROAD_MARGIN)
-        stopped = False
+        d, pts = self._closest(pose, speed * dt + BROAD_MARGIN)
+        deflected = False
         while True:
             rem = dt - t
+            if rem <= 1e-12:
+                break
             if d - CONTACT_GAP >= speed * rem:  # nothing can be reached in the rest of the piece
                 pose = kinematics.integrate(pose, vl, vr, rem, axle)
-                t = dt
+                self._count(rem)
                 break
-            h = (d - CONTACT_GAP) / speed
-            if h >= MIN_ADVANCE_T:  # conservative advancement by the free distance
+            if d - CONTACT_GAP > SLIDE_STEP:  # conservative advancement by the free distance
+                h = (d - CONTACT_GAP) / speed
                 pose = kinematics.integrate(pose, vl, vr, h, axle)
+                self._count(h)
                 t += h
-                d = self._clearance(pose, speed * (dt - t) + BROAD_MARGIN)
+                d, pts = self._closest(pose, speed * (dt - t) + BROAD_MARGIN)
                 continue
-            # close to something: try the rest of one tick; bisect if it would penetrate
-            h = min(rem, SPEED_TICK)
-            floor = min(0.0, d) - 1e-9
-            cand = kinematics.integrate(pose, vl, vr, h, axle)
-            near = self._near
-            dc = self._clearance(cand, BROAD_MARGIN, near)
-            if dc >= floor:
-                pose, t, d = cand, t + h, dc
-                if t >= dt - 1e-12:
-                    break
-                d = self._clearance(pose, speed * (dt - t) + BROAD_MARGIN)
-                continue
-            lo, hi = 0.0, h
-            for _ in range(BISECT_ITERATIONS):
-                mid = 0.5 * (lo + hi)
-                if self._clearance(kinematics.integrate(pose, vl, vr, mid, axle),
-                                   BROAD_MARGIN, near) >= floor:
-                    lo = mid
-                else:
-                    hi = mid
-            pose = kinematics.integrate(pose, vl, vr, lo, axle)
-            t += lo
-            stopped = True
-            break
+            # near something: one chord, clipped by the contacts' half-planes
+            h = min(rem, h_slide)
+            nxt = kinematics.integrate(pose, vl, vr, h, axle)
+            cx, cy = nxt[0] - pose[0], nxt[1] - pose[1]
+            dx, dy = _constrain(cx, cy, pts)
+            c2 = cx * cx + cy * cy
+            e2 = (dx - cx) ** 2 + (dy - cy) ** 2
+            if e2 <= 1e-12 * c2:  # not in the way of anything
+                pose = nxt
+                self._count(h)
+            else:
+                deflected = True
+                if dx * dx + dy * dy <= 1e-12 * c2:  # wedged: the robot can only turn
+                    dx = dy = 0.0
+                    if omega == 0.0:
+                        h = rem
+                    else:
+                        h = min(rem, SLIDE_TURN / omega)
+                        nxt = kinematics.integrate(pose, vl, vr, h, axle)
+                pose = (pose[0] + dx, pose[1] + dy, nxt[2])
+                self._count_slide(h, (dx * cx + dy * cy) / c2 if c2 > 0.0 else 0.0)
+            t += h
+            if t >= dt - 1e-12 or (dx == 0.0 and dy == 0.0 and omega == 0.0):
+                break
+            reach = min(speed * (dt - t), SLIDE_STEP)
+            d, pts = self._closest(pose, reach + BROAD_MARGIN)
         self._pose = pose
-        self._count(t)
-        if stopped:
+        if deflected:
             self.blocked = True
-        return stopped
 
     def _count(self, dt: float) -> None:
         el, er = self.exec_units
         self.enc[0] += el * dt / SPEED_TICK
         self.enc[1] += er * dt / SPEED_TICK
+
+    def _count_slide(self, dt: float, f: float) -> None:
+        """Encoders of a deflected chord: the wheels roll along the robot's heading (no
+        longitudinal slip) and slip sideways, so the forward (common) part of the wheel
+        rotation is scaled by ``f`` = (travel made . chord commanded) / |chord|^2, the
+        turning (differential) part is counted in full."""
+        el, er = self.exec_units
+        fwd = 0.5 * (el + er) * f
+        turn = 0.5 * (er - el)
+        self.enc[0] += (fwd - turn) * dt / SPEED_TICK
+        self.enc[1] += (fwd + turn) * dt / SPEED_TICK
 
     # -- dynamic motion ---------------------------------------------------------------------
     def dyn_tick(self) -> None:
@@ -466,7 +548,7 @@ class Mover:
         x, y, _ = agent.pose
         moved = math.hypot(x - self._last_xy[0], y - self._last_xy[1])
         self._last_xy = (x, y)
-        if agent.blocked or moved < 0.002:
+        if moved < 0.002:  # (a mover sliding along a wall is blocked but makes progress)
             self._stuck += self.period
         else:
             self._stuck = 0.0
@@ -792,7 +874,8 @@ class SimRobot(Robot):
 
     @property
     def blocked(self) -> bool:
-        """True if the last advance() was cut short (kinematic) or met a contact (dynamic)."""
+        """True if the last advance() was cut short or deflected by a contact (kinematic: the
+        robot stopped or slid along something) or met a contact (dynamic)."""
         return self._agent.blocked
 
     @property

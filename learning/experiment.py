@@ -417,8 +417,17 @@ def summarise(case: Case, records: list[dict], run_params: dict, interrupted: bo
                         for r, i in zip(records, at, strict=True)])
         capped = [r["curve"]["capped"][i] for r, i in zip(records, at, strict=True)]
         summary.update(step=last, mpe_m=float(mpe.mean()), mpe_m_std=float(mpe.std()),
+                       mpe_m_median=float(np.median(mpe)),
                        msd_steps_per_m=float(msd.mean()), msd_steps_per_m_std=float(msd.std()),
                        capped_targets=int(sum(capped)))
+        # chapter 6: how often learning touched something, and how many training samples had
+        # their motion cut short by a collision (the foreshortening of Fig. 43)
+        steps = sum(r["learning"].get("steps", 0) for r in records)
+        if steps:
+            for key in ("contact_steps", "blocked_steps"):
+                n = sum(r["learning"].get(key, 0) for r in records)
+                summary[f"learning_{key}"] = int(n)
+                summary[f"learning_{key.replace('_steps', '')}_fraction"] = n / steps
     return {"case": case.name, "description": case.description, "version": __version__,
             "case_parameters": case.to_dict(), "som_parameters": som, **run_params,
             "thesis": case.thesis, "interrupted": interrupted, "wall_time_s": wall_time_s,

@@ -88,6 +88,11 @@ def main(argv: list[str] | None = None) -> int:
               f"MPE {s['mpe_m']:.4f} +- {s['mpe_m_std']:.4f} m, "
               f"MSD {s['msd_steps_per_m']:.1f} +- {s['msd_steps_per_m_std']:.1f} steps/m, "
               f"capped targets {s['capped_targets']}")
+        if s.get("learning_contact_steps") or s.get("learning_blocked_steps"):
+            print(f"learning: {s['learning_contact_steps']} steps in contact "
+                  f"({100 * s['learning_contact_fraction']:.2f} %), "
+                  f"{s['learning_blocked_steps']} samples cut short by a collision "
+                  f"({100 * s['learning_blocked_fraction']:.2f} %)")
     if results.get("thesis"):
         th = results["thesis"]
         print(f"thesis: MPE {th.get('mpe_m')} m, MSD {th.get('msd_steps_per_m')} steps/m")
