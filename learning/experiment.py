@@ -196,7 +196,7 @@ def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> di
             command = som.command
         snapshots: dict[int, np.ndarray] = {}
         counters = {"targets_reached": 0, "targets_capped": 0, "zero_command_targets": 0,
-                    "contact_steps": 0, "blocked_steps": 0}
+                    "contact_steps": 0, "blocked_steps": 0, "travelled_m": 0.0}
         batch_V: list = []
         batch_C: list = []
         target = _draw_target(case, sim, rng, robot.pose[:2])
@@ -249,6 +249,7 @@ def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> di
             sensors.begin_step()
             robot.drive(c[0], c[1], case.t)
             v = sensors.displacement()
+            counters["travelled_m"] += float(v[0])
             counters["contact_steps"] += bool(robot.in_contact)
             counters["blocked_steps"] += bool(robot.blocked)
             leg_steps += 1
@@ -424,10 +425,14 @@ def summarise(case: Case, records: list[dict], run_params: dict, interrupted: bo
         # their motion cut short by a collision (the foreshortening of Fig. 43)
         steps = sum(r["learning"].get("steps", 0) for r in records)
         if steps:
+            travelled = sum(r["learning"].get("travelled_m", 0.0) for r in records)
+            summary["learning_travelled_m"] = travelled
             for key in ("contact_steps", "blocked_steps"):
                 n = sum(r["learning"].get(key, 0) for r in records)
                 summary[f"learning_{key}"] = int(n)
                 summary[f"learning_{key.replace('_steps', '')}_fraction"] = n / steps
+                if travelled > 0:
+                    summary[f"learning_{key.replace('_steps', '')}_per_m"] = n / travelled
     return {"case": case.name, "description": case.description, "version": __version__,
             "case_parameters": case.to_dict(), "som_parameters": som, **run_params,
             "thesis": case.thesis, "interrupted": interrupted, "wall_time_s": wall_time_s,

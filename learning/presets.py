@@ -83,12 +83,8 @@ _add(Case("5.6-nlms", "5.6 with a least-squares batch M fit and the 3 mm stop",
           som=dict(_NEIGHBOUR, **_REMEDY), batch_every=500,
           batch=dict(CASES["5.6"].batch, m_fit="lstsq"), thesis=CASES["5.6"].thesis))
 # Beyond the thesis (target: MPE <= 0.003 m and MSD <= 12 steps/m by 20000 steps; the floor is
-# ~6-8 steps/m, SPEC §7): online learning with the remedy gets there by 20000 steps; batch
-# learning while homing with the least-squares fit gets there within a few thousand.
-_add(Case("fast", "beyond the thesis: batch learning every 250 samples, lstsq M, 100 + 100 it.",
-          som=dict(_NEIGHBOUR, **_REMEDY), batch_every=250,
-          batch=dict(CASES["5.6"].batch, m_fit="lstsq", iterations=100, bgd_iterations=100),
-          thesis={"mpe_m": 0.003, "msd_steps_per_m": 12, "note": "this project's target"}))
+# ~6-8 steps/m, SPEC §7): "5.3-nlms" gets there by 20000 steps online, "5.6-nlms" (batch learning
+# while homing) within a few thousand.
 
 # -- chapter 6: learning among walls and moving robots ---------------------------------------------
 # K=30 b=1 g=0.001; t=0.256 s; Dmax=0.005; sigma 0.8->0.1345, sigma' 0.55->0.38; homing fused with
@@ -103,3 +99,11 @@ _add(Case("6-nlms", "case 6 with normalised LMS and a 3 mm stop (the remedy)",
           som=dict(_ARENA, **_REMEDY), t=0.256, world="arena", fusion=_FUSION, cap_base=200,
           cap_per_m=400.0, thesis={"mpe_m": 0.001, "msd_steps_per_m": 130,
                                     "stable_after": 40000}))
+# Beyond the thesis in the arena (target: MSD <= 40 steps/m without more collisions; a full-speed
+# step of 0.256 s is 0.041 m, so ~25 is the floor): the remedy, with the reflex starting closer
+# to obstacles (readings above 300, ~3.5 cm with the linear IR model), so it turns the robot away
+# less often in open space.
+_add(Case("6-fast", "beyond the thesis in the arena: 6-nlms with the reflex threshold at 300",
+          som=dict(_ARENA, **_REMEDY), t=0.256, world="arena",
+          fusion=dict(_FUSION, threshold=300.0), cap_base=200, cap_per_m=400.0,
+          thesis={"mpe_m": 0.001, "msd_steps_per_m": 40, "note": "this project's target MSD"}))

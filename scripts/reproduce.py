@@ -92,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"learning: {s['learning_contact_steps']} steps in contact "
                   f"({100 * s['learning_contact_fraction']:.2f} %), "
                   f"{s['learning_blocked_steps']} samples cut short by a collision "
-                  f"({100 * s['learning_blocked_fraction']:.2f} %)")
+                  f"({100 * s['learning_blocked_fraction']:.2f} %), "
+                  f"over {s['learning_travelled_m']:.0f} m travelled")
     if results.get("thesis"):
         th = results["thesis"]
         print(f"thesis: MPE {th.get('mpe_m')} m, MSD {th.get('msd_steps_per_m')} steps/m")

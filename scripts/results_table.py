@@ -4,7 +4,8 @@
     python scripts/results_table.py runs/5.2 runs/5.3 runs/apriori --steps 20000,40000,100000
 
 For each results directory (or results.json) and each requested step: mean and standard
-deviation over runs of MPE and MSD, the capped targets, and the thesis' figures. Markdown out.
+deviation over runs of MPE and MSD, the median MPE, the capped targets (summed over runs), and
+the thesis' figures. Markdown out.
 """
 
 from __future__ import annotations
@@ -44,10 +45,11 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", default=None, help="comma-separated steps (default: the last)")
     args = ap.parse_args(argv)
     try:
-        rows = ["| case | step | runs | MPE [m] | MSD [steps/m] | capped | thesis MPE / MSD |",
-                "|---|---|---|---|---|---|---|"]
+        rows = ["| run directory | step | runs | MPE [m] | median MPE [m] | MSD [steps/m] | capped | thesis MPE / MSD |",
+                "|---|---|---|---|---|---|---|---|"]
         for path in args.results:
             res = load(path)
+            label = path.name if path.is_dir() else path.parent.name
             steps = ([int(s) for s in args.steps.split(",")] if args.steps
                      else [res["summary"].get("step")])
             th = res.get("thesis") or {}
@@ -57,8 +59,8 @@ def main(argv=None) -> int:
                 if got is None:
                     continue
                 mpe, msd, capped, n = got
-                rows.append(f"| {res['case']} | {step} | {n} | {mpe.mean():.4f} ± {mpe.std():.4f}"
-                            f" | {msd.mean():.1f} ± {msd.std():.1f} | {capped} | {ref} |")
+                rows.append(f"| {label} | {step} | {n} | {mpe.mean():.4f} ± {mpe.std():.4f}"
+                            f" | {np.median(mpe):.4f} | {msd.mean():.1f} ± {msd.std():.1f} | {capped} | {ref} |")
     except (ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
