@@ -45,8 +45,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", default=None, help="comma-separated steps (default: the last)")
     args = ap.parse_args(argv)
     try:
-        rows = ["| run directory | step | runs | MPE [m] | median MPE [m] | MSD [steps/m] | capped | thesis MPE / MSD |",
-                "|---|---|---|---|---|---|---|---|"]
+        rows = ["| run directory | step | runs | MPE [m] | median MPE [m] | MSD [steps/m] | capped "
+                "| thesis MPE / MSD |", "|---|---|---|---|---|---|---|---|"]
         for path in args.results:
             res = load(path)
             label = path.name if path.is_dir() else path.parent.name
@@ -60,7 +60,8 @@ def main(argv=None) -> int:
                     continue
                 mpe, msd, capped, n = got
                 rows.append(f"| {label} | {step} | {n} | {mpe.mean():.4f} ± {mpe.std():.4f}"
-                            f" | {np.median(mpe):.4f} | {msd.mean():.1f} ± {msd.std():.1f} | {capped} | {ref} |")
+                            f" | {np.median(mpe):.4f} | {msd.mean():.1f} ± {msd.std():.1f}"
+                            f" | {capped} | {ref} |")
     except (ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
