@@ -100,3 +100,18 @@ def test_ctrl_c_keeps_what_was_measured(tmp_path):
     assert res["runs"] and all(r["curve"]["step"] for r in res["runs"])
     assert "interrupted" in stdout
     assert not [p for p in os.listdir(out / "runs") if p.endswith(".tmp")]
+
+
+def test_results_table_reads_what_the_runner_wrote(tmp_path):
+    out = tmp_path / "r"
+    p = run_script("apriori", "--runs", "1", "--steps", "10", "--eval-every", "10",
+                   "--set", "n_eval=3", "--out", str(out), "--no-progress")
+    assert p.returncode == 0, p.stderr
+    table = subprocess.run([sys.executable, str(ROOT / "scripts" / "results_table.py"), str(out),
+                            "--steps", "0,10"], capture_output=True, text=True, timeout=60)
+    assert table.returncode == 0, table.stderr
+    rows = [line for line in table.stdout.splitlines() if line.startswith("| r |")]
+    assert len(rows) == 2
+    bad = subprocess.run([sys.executable, str(ROOT / "scripts" / "results_table.py"),
+                          str(tmp_path / "missing")], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.startswith("error: ")
