@@ -10,7 +10,9 @@ online from the displacement v that each executed command produced ("split brain
 The defaults of :class:`SOMParams` are the thesis' (test case 5.3). Options that depart from
 it, each off by default: ``m_rule`` "nlms" / "scaled" (conditioning of eq. 29, SPEC §4),
 ``stop_distance`` (say "arrived" within a few mm instead of spinning on the spot near the
-target), ``min_displacement`` (learn nothing from near-zero chords), ``far_rule`` "face".
+target), ``min_displacement`` (learn nothing from near-zero chords), ``far_rule`` "face",
+``angle_rule`` "turn" / "clip" (targets at angles beyond the map's span, where the robot can
+otherwise orbit the target at ~90 deg for ever).
 Choices where the thesis is open: samples with c = [0, 0] are not learned and do not advance
 t; the angle difference in eq. 24 is not wrapped; M starts uniform in +-m_init_scale (5 units
 per m or rad: enough for the untrained map to move the robot, so that it has samples to learn).
@@ -30,6 +32,7 @@ from .schedules import ExponentialSchedule
 
 OUTPUTS = ("general", "simple")
 FAR_RULES = ("faithful", "face")
+ANGLE_RULES = ("faithful", "clip", "turn")
 _TWO_PI = 2.0 * math.pi
 
 
@@ -58,6 +61,15 @@ class SOMParams:
     faces the target after the step.
     stop_distance [m]: command() returns (0, 0) for d < stop_distance (0 = faithful: only
     when the rounded output is zero).
+    angle_rule: what the output does with a target angle beyond the map's span
+    [min_r a_r, max_r a_r]. "faithful": M u extrapolates linearly from the edge neurons, whose
+    M is fitted on few, colinear samples; near a target at ~90 deg this can give an arc whose
+    radius equals the target distance, a closed loop in which the robot orbits the target for
+    ever. "clip": a is clipped into the span (u = [d, clip(a)]), so the map only commands
+    chord angles it has seen. "turn": turn on the spot to face the target: with s the winner
+    of u and c_s = M_s w_s its own command (a chord at angle a_s turns the robot by 2 a_s),
+    output (-D/2, D/2), D = |c_s,R - c_s,L| a / (2 a_s), at least 1 unit each way towards the
+    target (never (0, 0) for a target outside the span); the target is then ahead, in the span.
     """
 
     X: int = 15
@@ -90,6 +102,7 @@ class SOMParams:
     min_displacement: float = 0.0
     far_rule: str = "faithful"
     stop_distance: float = 0.0
+    angle_rule: str = "faithful"
 
     def __post_init__(self) -> None:
         self.validate()
@@ -137,6 +150,8 @@ class SOMParams:
             bad("stop_distance", "must be >= 0 [m]")
         if self.far_rule not in FAR_RULES:
             bad("far_rule", f"must be one of {', '.join(FAR_RULES)}")
+        if self.angle_rule not in ANGLE_RULES:
+            bad("angle_rule", f"must be one of {', '.join(ANGLE_RULES)}")
         if not (-math.pi <= self.a_min < self.a_max <= math.pi):
             bad("a_min", f"must satisfy -pi <= a_min < a_max={self.a_max!r} <= pi")
         if self.output not in OUTPUTS:
@@ -301,12 +316,20 @@ class ExtendedSOM:
 
         Simple form c = M_s u (eq. 4); general form c = sum_r h M_r u / sum_r h (eq. 13) with
         bandwidth ``output_sigma`` or the current sigma'. If a component is outside
-        [cmin, cmax], w_s replaces u (eqs. 12, 16).
+        [cmin, cmax], w_s replaces u (eqs. 12, 16). With ``angle_rule`` "clip" the angle of u
+        is first clipped into the map's span of a_r.
         """
         p = self.params
         u0, u1 = float(u[0]), float(u[1])
         sigma = None if (form or p.output) == "simple" else (
             p.output_sigma if p.output_sigma is not None else self._rates()[3])
+        if p.angle_rule != "faithful":
+            wa = self.w_[:, 1]
+            lo, hi = float(wa.min()), float(wa.max())
+            if p.angle_rule == "clip":
+                u1 = min(max(u1, lo), hi)
+            elif not lo <= u1 <= hi:  # "turn": target angle beyond the span of the map
+                return self._turn(u0, u1, sigma)
         s = self.winner((u0, u1))
         m00, m01, m10, m11 = self._local_M(s, sigma)
         c0, c1 = m00 * u0 + m01 * u1, m10 * u0 + m11 * u1  # eqs. 4, 13
@@ -317,6 +340,16 @@ class ExtendedSOM:
             d, a = self.w_[s].tolist()  # eqs. 12, 16: w_s in place of u
             c0, c1 = m00 * d + m01 * a, m10 * d + m11 * a
         return np.array([c0, c1])
+
+    def _turn(self, d: float, a: float, sigma: float | None) -> np.ndarray:
+        """Angle rule "turn": spin on the spot by ~a, scaled from the winner's own command."""
+        s = self.winner((d, a))
+        ds, as_ = self.w_[s].tolist()
+        m00, m01, m10, m11 = self._local_M(s, sigma)
+        diff = (m10 - m00) * ds + (m11 - m01) * as_  # c_R - c_L of M_s w_s: turns by 2 a_s
+        half = abs(0.25 * diff * a / as_) if abs(as_) > 1e-9 else 0.0
+        half = math.copysign(max(half, 1.0), a)  # at least one unit, towards the target
+        return np.array([-half, half])
 
     def _local_M(self, s: int, sigma: float | None) -> list[float]:
         """M_s (eq. 4) or the h-weighted mean of M_r around s (eq. 13), flat [m00..m11]."""

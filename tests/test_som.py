@@ -164,3 +164,43 @@ def test_parse_som_overrides():
         with pytest.raises(ValueError, match=word) as exc:
             parse_som_overrides(bad)
         assert "\n" not in str(exc.value)
+
+
+# -- angle_rule (targets beyond the map's angle span) ---------------------------------------
+
+def _edge_map(rule: str) -> ExtendedSOM:
+    """A 3x3 map spanning a in [-1, 1]; every M commands c_R - c_L = 10 per rad of a."""
+    p = SOMParams(X=3, Y=3, K=3, d_max=0.1, a_min=-1.0, a_max=1.0, output="simple",
+                  sigma0=None, sigma_m0=None, angle_rule=rule)
+    som = ExtendedSOM(p, seed=0)
+    som.M_[:] = np.array([[50.0, -5.0], [50.0, 5.0]])
+    return som
+
+
+def test_angle_rule_default_is_faithful_and_validated():
+    assert SOMParams().angle_rule == "faithful"
+    with pytest.raises(ValueError, match="angle_rule"):
+        SOMParams(angle_rule="spin")
+
+
+def test_angle_rule_inside_span_is_unchanged():
+    u = (0.03, 0.4)
+    ref = _edge_map("faithful").output(u)
+    for rule in ("clip", "turn"):
+        assert np.allclose(_edge_map(rule).output(u), ref)
+
+
+def test_angle_rule_clip_clips_the_angle_to_the_span():
+    som = _edge_map("clip")
+    assert np.allclose(som.output((0.02, 1.5)), [50 * 0.02 - 5.0, 50 * 0.02 + 5.0])
+
+
+def test_angle_rule_turn_spins_towards_the_target():
+    som = _edge_map("turn")
+    # winner of (0.02, 1.5) is w_s = [0, 1]: M_s w_s has c_R - c_L = 10 for a chord angle 1
+    # (a turn of 2 rad), so a turn by a = 1.5 rad needs D = 10 * 1.5 / 2 = 7.5
+    assert np.allclose(som.output((0.02, 1.5)), [-3.75, 3.75])
+    assert np.allclose(som.output((0.02, -1.5)), [3.75, -3.75])
+    # never "arrived" outside the span: at least one unit each way
+    som.M_[:] = np.array([[50.0, -0.1], [50.0, 0.1]])
+    assert som.command((0.02, 1.2)) == (-1, 1)
