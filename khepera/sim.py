@@ -24,8 +24,9 @@ Motion models (``Physics``):
   reflex every ``mover_period`` (world file, 0.256 s in the arena) and cast one ray per sensor.
 - ``DYNAMIC``: the URDF robot with its two wheel joints under VELOCITY_CONTROL, Coulomb
   friction (wheels 1.0, floor 1.0, support spheres 0), contacts; physics time step
-  ``PHYSICS_DT`` = 4 ms (it divides the thesis' control steps of 1.024 and 0.256 s exactly;
-  other durations are rounded to whole steps, without drift), ``SOLVER_ITERATIONS`` = 20.
+  ``PHYSICS_DT`` = 8 ms (it divides the thesis' control steps of 1.024 and 0.256 s exactly;
+  other durations are rounded to whole steps, without drift; 4 ms gave the same accuracy at
+  half the speed, ~100x real time against ~190x), ``SOLVER_ITERATIONS`` = 20.
   The wheel targets are updated every 10 ms tick, as the Khepera's speed controller does (at
   the first physics step at or after each tick boundary).
 
@@ -71,7 +72,7 @@ from .world import (
     mesh_shape,
 )
 
-PHYSICS_DT = 0.004  # s, PyBullet time step of the dynamic model (divides 1.024 and 0.256 s)
+PHYSICS_DT = 0.008  # s, PyBullet time step of the dynamic model (divides 1.024 and 0.256 s)
 SOLVER_ITERATIONS = 20  # fewer lets a stopped robot creep (wheel drift ~0.02 rad/s at 10)
 MOTOR_TORQUE = 0.02  # N m, maximum wheel motor torque (dynamic model)
 CONTACT_GAP = 2e-4  # m, a kinematic robot stops this close (or closer) to what it hits
