@@ -107,6 +107,11 @@ def _param_from_attr(name: str, kind, raw, where: str):
     return raw
 
 
+# SOMParams fields added after format version 1 was fixed, each defaulting to the behaviour
+# files without it were made with; a file that lacks one loads with the default.
+ADDED_PARAMETERS = frozenset({"angle_rule"})
+
+
 def load_model(path) -> ExtendedSOM:
     """Read a model file written by :func:`save_model`.
 
@@ -141,6 +146,8 @@ def load_model(path) -> ExtendedSOM:
             values = {}
             for fld in fields(SOMParams):
                 if fld.name not in g.attrs:
+                    if fld.name in ADDED_PARAMETERS:
+                        continue  # an older file: the default is the behaviour it was made with
                     raise ModelFileError(f"{where}: missing attribute /som.{fld.name}")
                 values[fld.name] = _param_from_attr(fld.name, str(fld.type), g.attrs[fld.name],
                                                     where)

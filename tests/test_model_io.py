@@ -89,3 +89,12 @@ def test_refuses_to_save_non_finite(tmp_path, trained):
     with pytest.raises(ValueError, match="non-finite"):
         save_model(tmp_path / "m.h5", trained)
     assert not os.listdir(tmp_path)
+
+
+def test_files_from_before_an_added_parameter_still_load(tmp_path, trained):
+    path = save_model(tmp_path / "old.h5", trained)
+    with h5py.File(path, "r+") as f:
+        del f["som"].attrs["angle_rule"]
+    som = load_model(path)
+    assert som.params.angle_rule == "faithful"
+    assert np.array_equal(som.M_, trained.M_)
