@@ -53,3 +53,20 @@ def test_a_fused_learning_run_in_the_arena_stays_inside_and_moves():
             assert xmin + r <= x <= xmax - r and ymin + r <= y <= ymax - r
         assert travelled > 5.0  # metres: it kept moving
         assert contact < 1500
+
+
+def test_reflex_sweep_script(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "reflex_sweep.py"
+    p = subprocess.run([sys.executable, str(script), "--gains", "4", "--thresholds", "100",
+                        "--seeds", "1", "--json"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    row = json.loads(p.stdout)["rows"][0]
+    assert row["capped"] == 0 and 20 < row["msd_steps_per_m"] < 80
+    bad = subprocess.run([sys.executable, str(script), "--case", "5.3"], capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.startswith("error: ")

@@ -1,0 +1,74 @@
+#!/usr/bin/env python3
+"""How the avoidance reflex alone shapes homing in the arena (chapter 6).
+
+Sends the a-priori controller (the analytic optimum on the nominal robot, SPEC §7), fused with
+the Braitenberg reflex at each gain x threshold, to case 6's evaluation targets, and prints MSD
+and contact steps (mean over --seeds). It separates what the reflex costs from what learning
+costs: no learned map can beat the a-priori controller under the same reflex.
+
+    python scripts/reflex_sweep.py --gains 2,4,6,8 --thresholds 100,300,500,700 --seeds 3 [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from khepera.sim import Simulation
+from learning.controllers import AprioriController
+from learning.experiment import eval_targets
+from learning.fusion import Fusion
+from learning.metrics import evaluate
+from learning.presets import CASES
+
+
+def floats(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers") \
+            from None
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--case", default="6-nlms", help="case whose world, t and targets to use")
+    ap.add_argument("--gains", type=floats, default=[2, 4, 6, 8])
+    ap.add_argument("--thresholds", type=floats, default=[100, 300, 500, 700])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    if args.case not in CASES or CASES[args.case].fusion is None:
+        print(f"error: case {args.case!r} is not a fused (arena) case", file=sys.stderr)
+        return 2
+    case = CASES[args.case]
+    rows = []
+    for gain in args.gains:
+        for thr in args.thresholds:
+            fuse = Fusion(**dict(case.fusion, gain=gain, threshold=thr))
+            got = []
+            for seed in range(args.seeds):
+                with Simulation(world=case.world, seed=seed) as sim:
+                    ev = evaluate(sim, AprioriController(dt=case.t).command,
+                                  eval_targets(case, sim), case.t, sim.robot.pose,
+                                  case.cap_base, case.cap_per_m, fuse)
+                got.append((ev.msd_steps_per_m, ev.contact_steps, ev.capped, ev.mpe_m))
+            g = np.array(got)
+            rows.append({"gain": gain, "threshold": thr, "msd_steps_per_m": g[:, 0].mean(),
+                         "contact_steps": g[:, 1].mean(), "capped": int(g[:, 2].sum()),
+                         "mpe_m": g[:, 3].mean()})
+    if args.json:
+        print(json.dumps({"case": case.name, "seeds": args.seeds, "rows": rows}))
+    else:
+        print(f"{'gain':>5} {'threshold':>9} {'MSD':>7} {'contacts':>9} {'capped':>7}")
+        for r in rows:
+            print(f"{r['gain']:>5g} {r['threshold']:>9g} {r['msd_steps_per_m']:>7.1f} "
+                  f"{r['contact_steps']:>9.1f} {r['capped']:>7}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
