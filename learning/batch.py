@@ -19,7 +19,7 @@ import numpy as np
 
 from khepera.kinematics import wrap_angle
 
-from .lattice import Lattice, winners
+from .lattice import Lattice, fast_winners
 
 # Directions of the weighted offset covariance with a variance below this [lattice units^2]
 # are treated as degenerate: the fit is local-constant (Nadaraya-Watson) along them.
@@ -61,60 +61,7 @@ def _as_pair(value, name: str) -> tuple[float, float]:
 
 
 # ----------------------------------------------------------------------------------------------
-# winners
-
-
-def fast_winners(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float) -> np.ndarray:
-    """The winners of :func:`learning.lattice.winners` (eqs. 9-11) without comparing every
-    sample with every neuron.
-
-    The neurons are sorted by angle around the circle. Going left and right from a sample's
-    angle, the angle differences grow, so its K nearest neurons in angle (eq. 9) are the first
-    p on the left and the first K - p on the right, p found by merging the two sorted sides
-    (a two-pointer count): a contiguous run of K neurons in the sorted order. Q (eqs. 10-11)
-    is then evaluated on that run only. Rows where the K-th place is a tie in angle (the
-    lower indices must win, e.g. a column of equal angles) are handed to ``winners``; ties in Q
-    go to the lower index. The answer equals ``winners`` except, at most, in ties that only
-    rounding decides. Falls back to ``winners`` when 2K + 2 >= N.
-    """
-    w = np.asarray(w, dtype=float)
-    V = np.asarray(V, dtype=float).reshape(-1, 2)
-    N = len(w)
-    K = int(min(K, N))
-    if 2 * K + 2 >= N or len(V) == 0:
-        return winners(w, V, K, b, g)
-    aw = wrap_angle(w[:, 1])
-    order = np.argsort(aw, kind="stable")
-    a_sorted = aw[order]
-    # the sorted circle unrolled with P = K + 1 neurons of padding each side, shifted by -+2 pi:
-    # every window of consecutive entries is then a row of a strided view (no index arrays)
-    P = K + 1
-    idx = np.concatenate([order[-P:], order, order[:P]])
-    a_ext = np.concatenate([a_sorted[-P:] - 2 * np.pi, a_sorted, a_sorted[:P] + 2 * np.pi])
-    swv = np.lib.stride_tricks.sliding_window_view
-    av = wrap_angle(V[:, 1])
-    ins = np.searchsorted(a_sorted, av)  # a_sorted[ins - 1] < av <= a_sorted[ins]
-    da = np.abs(swv(a_ext, 2 * P)[ins] - av[:, None])  # window: P left, then P right
-    left = da[:, P - 1::-1]  # left[:, j]: the (j+1)-th neuron to the left, increasing in j
-    right = da[:, P:]  # right[:, j]: the (j+1)-th to the right, increasing in j
-    p = np.count_nonzero(left[:, :K] < right[:, K - 1::-1], axis=1)  # taken from the left
-    rows = np.arange(len(V))
-    inf = np.full(len(V), np.inf)
-    thr = np.maximum(np.where(p > 0, left[rows, np.maximum(p - 1, 0)], -inf),
-                     np.where(p < K, right[rows, np.maximum(K - p - 1, 0)], -inf))
-    nxt = np.minimum(left[rows, p], right[rows, K - p])  # the best neurons left out
-    tie = nxt <= thr
-    start = ins + P - p  # the K-run in a_ext coordinates
-    run_a = swv(a_ext, K)[start]
-    run_d = swv(w[idx, 0], K)[start]
-    dda = run_a - av[:, None]
-    dd = run_d - V[:, 0, None]
-    q2 = b * dd * dd + g * dda * dda
-    best = np.min(q2, axis=1, keepdims=True)
-    s = np.min(np.where(q2 == best, swv(idx, K)[start], N), axis=1)  # ties in Q: lowest index
-    if tie.any():
-        s[tie] = winners(w, V[tie], K, b, g)
-    return s
+# winners: learning.lattice.fast_winners (eqs. 9-11 for many samples)
 
 
 def quantisation_error(w: np.ndarray, V: np.ndarray, s: np.ndarray, b: float, g: float) -> float:

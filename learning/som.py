@@ -26,14 +26,13 @@ from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
-from .lattice import Lattice
+from .lattice import Lattice, winner
 from .online import M_RULES, m_preconditioner, update_M, update_w
 from .schedules import ExponentialSchedule
 
 OUTPUTS = ("general", "simple")
 FAR_RULES = ("faithful", "face")
 ANGLE_RULES = ("faithful", "clip", "turn")
-_TWO_PI = 2.0 * math.pi
 
 
 @dataclass
@@ -288,26 +287,9 @@ class ExtendedSOM:
 
     # -- winner (eqs. 9-11) -----------------------------------------------------------------
     def winner(self, u) -> int:
-        """Winner s for u = [d, a]: the K nearest in wrapped angle (eq. 9), then the smallest
-        Q^2 = b (d_r - d)^2 + g (a_r - a)^2 (eqs. 10-11); ties to the lower index.
-        Same result as :func:`learning.lattice.winner`, faster for one input."""
-        p, w = self.params, self.w_
-        da = w[:, 1] - float(u[1])
-        da += math.pi
-        np.mod(da, _TWO_PI, out=da)
-        da -= math.pi
-        np.abs(da, out=da)
-        K = p.K
-        thr = np.partition(da, K - 1)[K - 1]  # eq. 9: K-th smallest angle difference
-        mask = da <= thr
-        if np.count_nonzero(mask) > K:  # ties at the threshold: keep the lowest indices
-            cand = np.flatnonzero(mask)
-            less = da[cand] < thr
-            mask[cand[~less][K - np.count_nonzero(less):]] = False
-        dd = w[:, 0] - float(u[0])
-        q2 = p.b * (dd * dd) + p.g * (da * da)  # eq. 11 (squared)
-        q2[~mask] = np.inf
-        return int(np.argmin(q2))  # eq. 10
+        """Winner s for u = [d, a] (eqs. 9-11, :func:`learning.lattice.winner`)."""
+        p = self.params
+        return winner(self.w_, u, p.K, p.b, p.g)
 
     # -- outputs (eqs. 4, 12, 13, 16, 17) ---------------------------------------------------
 

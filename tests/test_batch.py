@@ -10,7 +10,6 @@ from learning.batch import (
     batch_map_step,
     bgd_step,
     exp_schedule,
-    fast_winners,
     kmeans,
     mean_corrections,
     smooth,
@@ -18,7 +17,7 @@ from learning.batch import (
     su_corners,
     su_init,
 )
-from learning.lattice import Lattice, winners
+from learning.lattice import Lattice, fast_winners, winners
 
 
 def test_su_corners_on_a_hand_made_set():
