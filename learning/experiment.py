@@ -29,6 +29,7 @@ from khepera.params import RobotParams
 from .controllers import AprioriController
 from .fusion import Fusion
 from .metrics import evaluate, step_cap
+from .model_io import save_model
 from .som import ExtendedSOM, SOMParams
 
 
@@ -211,15 +212,8 @@ def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> di
                     trace: list = []
                     ev = evaluate(sim, command, targets, case.t, start_pose, case.cap_base,
                                   case.cap_per_m, fuse, trace)
-                    robot.place(*pose)
-                    c = record["curve"]
-                    c["step"].append(step)
-                    c["mpe_m"].append(ev.mpe_m)
-                    c["msd_steps_per_m"].append(ev.msd_steps_per_m)
-                    c["capped"].append(ev.capped)
-                    c["eval_contact_steps"].append(ev.contact_steps)
-                    record["learning"] = dict(counters, steps=step)
-                    record["wall_time_s"] = time.perf_counter() - t0
+                    robot.place(*pose)  # learning goes on from where it was
+                    _add_point(record, step, ev, counters, t0)
                     if out is not None:
                         _atomic_json(out / "runs" / f"run_{cfg.run}.json", record)
             if step >= cfg.steps:
@@ -269,21 +263,38 @@ def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> di
         record["learning"] = dict(counters, steps=step)
         record["wall_time_s"] = time.perf_counter() - t0
         if out is not None:
-            _atomic_json(out / "runs" / f"run_{cfg.run}.json", record)
-            if som is not None:
-                from .model_io import save_model
-                save_model(out / "models" / f"run_{cfg.run}.h5", som,
-                           extra_attrs={"case": case.name, "run": cfg.run, "seed": run_seed})
-                np.savez_compressed(out / "runs" / f"run_{cfg.run}_lattice.npz",
-                                    steps=np.array(sorted(snapshots)),
-                                    w=np.array([snapshots[s] for s in sorted(snapshots)]))
-            # the last evaluation's path, and the world as it was then
-            np.savez_compressed(out / "runs" / f"run_{cfg.run}_trajectory.npz",
-                                path=np.array(trace, dtype=float), targets=targets,
-                                start=np.array(start_pose), step=step)
-            if cfg.run == 0:
-                sim.snapshot_png(out / "snapshot_run0.png")
+            _save_run(out, cfg, record, som, snapshots, trace, targets, start_pose, sim)
     return record
+
+
+def _add_point(record: dict, step: int, ev, counters: dict, t0: float) -> None:
+    """Append one evaluation to the run's curve (and the learning counters so far)."""
+    c = record["curve"]
+    c["step"].append(step)
+    c["mpe_m"].append(ev.mpe_m)
+    c["msd_steps_per_m"].append(ev.msd_steps_per_m)
+    c["capped"].append(ev.capped)
+    c["eval_contact_steps"].append(ev.contact_steps)
+    record["learning"] = dict(counters, steps=step)
+    record["wall_time_s"] = time.perf_counter() - t0
+
+
+def _save_run(out: Path, cfg: RunConfig, record: dict, som: ExtendedSOM | None,
+              snapshots: dict, trace: list, targets, start_pose, sim) -> None:
+    """A finished run's files: curve JSON, model, lattice snapshots, the last evaluation's
+    path (and, for run 0, a rendered snapshot of the world)."""
+    _atomic_json(out / "runs" / f"run_{cfg.run}.json", record)
+    if som is not None:
+        save_model(out / "models" / f"run_{cfg.run}.h5", som,
+                   extra_attrs={"case": cfg.case.name, "run": cfg.run, "seed": record["seed"]})
+        steps = sorted(snapshots)
+        np.savez_compressed(out / "runs" / f"run_{cfg.run}_lattice.npz", steps=np.array(steps),
+                            w=np.array([snapshots[s] for s in steps]))
+    np.savez_compressed(out / "runs" / f"run_{cfg.run}_trajectory.npz",
+                        path=np.array(trace, dtype=float), targets=targets,
+                        start=np.array(start_pose), step=record["learning"]["steps"])
+    if cfg.run == 0:
+        sim.snapshot_png(out / "snapshot_run0.png")
 
 
 def _dist(pose, target) -> float:
