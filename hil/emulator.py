@@ -141,7 +141,13 @@ class Emulator:
         return ERROR_LINE  # C, I, P and the extension bus are not emulated
 
     def handle(self, line: bytes) -> bytes:
-        """The bytes the robot sends back for one command line (b"" for none)."""
+        """The bytes the robot sends back for one command line (b"" for none).
+
+        With a baud rate, the reply leaves no earlier than the wire time of command and reply
+        after the command arrived; the emulator's own work (the simulation step, the IR rays)
+        happens within that time, as the robot's processing would overlap the serial I/O.
+        """
+        arrived = time.monotonic()
         with self._lock:
             self.commands.append(bytes(line))
             if self.log is not None:
@@ -170,7 +176,9 @@ class Emulator:
             self.replies_sent += 1
             delay = wire_time(len(line) + 1 + len(reply), self.baud)
         if delay:
-            time.sleep(delay)
+            remaining = delay - (time.monotonic() - arrived)
+            if remaining > 0:
+                time.sleep(remaining)
         return reply
 
     def _new_connection(self) -> None:
