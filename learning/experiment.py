@@ -45,9 +45,7 @@ class Case:
     batch training with ``batch`` (BatchTrainer keyword arguments) before online learning.
     batch_every: 5.6, batch-train on the last ``batch_every`` samples collected while homing.
     fusion: None or Fusion keyword arguments (chapter 6: homing + Braitenberg avoidance).
-    clearance [m]: arena targets keep this distance from obstacles. eval_angle_rule: if set,
-    the frozen map of each evaluation uses this SOMParams.angle_rule (learning keeps its own).
-    thesis: reported figures.
+    clearance [m]: arena targets keep this distance from obstacles. thesis: reported figures.
     """
 
     name: str
@@ -67,7 +65,6 @@ class Case:
     batch_every: int | None = None
     fusion: dict | None = None
     clearance: float = 0.08
-    eval_angle_rule: str | None = None
     thesis: dict | None = None
 
     def som_params(self, t_max: int | None = None) -> SOMParams:
@@ -126,9 +123,7 @@ def apply_settings(case: Case, items: list[str]) -> Case:
             raise ValueError(f"--set {item!r}: unknown parameter {key!r}")
     new = dataclasses.replace(case, som=som, batch=batch, fusion=fusion, **changes)
     if new.controller == "som":
-        p = new.som_params()  # validates; raises a one-line ValueError
-        if new.eval_angle_rule is not None:
-            dataclasses.replace(p, angle_rule=new.eval_angle_rule)  # the same check
+        new.som_params()  # validates; raises a one-line ValueError
     return new
 
 
@@ -215,8 +210,8 @@ def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> di
                 if not record["curve"]["step"] or record["curve"]["step"][-1] != step:
                     pose = robot.pose
                     trace: list = []
-                    ev = evaluate(sim, _eval_command(case, som, command), targets, case.t,
-                                  start_pose, case.cap_base, case.cap_per_m, fuse, trace)
+                    ev = evaluate(sim, command, targets, case.t, start_pose, case.cap_base,
+                                  case.cap_per_m, fuse, trace)
                     robot.place(*pose)  # learning goes on from where it was
                     _add_point(record, step, ev, counters, t0)
                     if out is not None:
@@ -270,16 +265,6 @@ def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> di
         if out is not None:
             _save_run(out, cfg, record, som, snapshots, trace, targets, start_pose, sim)
     return record
-
-
-def _eval_command(case: Case, som: ExtendedSOM | None, command: Callable) -> Callable:
-    """The controller an evaluation uses: the learner's own, or a frozen copy of the map with
-    ``case.eval_angle_rule``."""
-    if som is None or case.eval_angle_rule is None:
-        return command
-    frozen = som.copy()
-    frozen.params = dataclasses.replace(frozen.params, angle_rule=case.eval_angle_rule)
-    return frozen.command
 
 
 def _add_point(record: dict, step: int, ev, counters: dict, t0: float) -> None:

@@ -115,19 +115,3 @@ def test_results_table_reads_what_the_runner_wrote(tmp_path):
     bad = subprocess.run([sys.executable, str(ROOT / "scripts" / "results_table.py"),
                           str(tmp_path / "missing")], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr.startswith("error: ")
-
-
-def test_evaluation_can_use_another_angle_rule_without_touching_the_learner():
-    from learning.experiment import _eval_command
-    from learning.som import ExtendedSOM
-
-    case = apply_settings(CASES["5.3-nlms"], ["eval_angle_rule=turn"])
-    som = ExtendedSOM(case.som_params(), seed=0)
-    frozen = _eval_command(case, som, som.command).__self__
-    assert frozen is not som and frozen.params.angle_rule == "turn"
-    assert som.params.angle_rule == "faithful"
-    assert np.array_equal(frozen.M_, som.M_)
-    plain = CASES["5.3-nlms"]
-    assert _eval_command(plain, som, som.command) == som.command
-    with pytest.raises(ValueError, match="angle_rule"):
-        apply_settings(CASES["5.3-nlms"], ["eval_angle_rule=sideways"])
