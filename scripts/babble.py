@@ -49,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 def run(args) -> int:
     from khepera.params import parse_overrides
     from khepera.sim import Simulation
+    from khepera.world import load_world
     from learning.babbling import babble
     from learning.dataset import BabbleWriter, dataset_attrs
 
@@ -59,6 +60,7 @@ def run(args) -> int:
     if args.cmin > args.cmax:
         raise ValueError(f"--cmin {args.cmin} > --cmax {args.cmax}")
     params = parse_overrides(args.robot)
+    load_world(args.world)  # a bad world file fails here, before any output file exists
     attrs = dataset_attrs(params, args.t, args.seed, args.world, args.physics, args.cmin,
                           args.cmax)
     stop: list[int] = []

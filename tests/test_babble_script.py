@@ -109,3 +109,10 @@ def test_train_batch_writes_a_model_the_controller_loads(tmp_path):
     assert som.file_attrs_["training"] == "batch"
     cl, cr = som.command([0.05, 0.3])
     assert isinstance(cl, int) and isinstance(cr, int)
+
+
+def test_a_bad_world_fails_before_any_file_is_made(tmp_path):
+    out = tmp_path / "d.h5"
+    p = _run("--samples", "5", "--out", str(out), "--world", str(tmp_path / "none.toml"))
+    assert p.returncode == 2 and p.stderr.startswith("error: ")
+    assert not out.exists()
