@@ -113,6 +113,7 @@ def test_train_batch_writes_a_model_the_controller_loads(tmp_path):
 
 def test_a_bad_world_fails_before_any_file_is_made(tmp_path):
     out = tmp_path / "d.h5"
-    p = _run("--samples", "5", "--out", str(out), "--world", str(tmp_path / "none.toml"))
+    p = _run("scripts/babble.py", "--samples", "5", "--out", str(out), "--world",
+             str(tmp_path / "none.toml"))
     assert p.returncode == 2 and p.stderr.startswith("error: ")
     assert not out.exists()
