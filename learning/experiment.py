@@ -218,6 +218,12 @@ def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> di
                         _atomic_json(out / "runs" / f"run_{cfg.run}.json", record)
             if step >= cfg.steps:
                 break
+            if som is None:  # nothing learns: go straight to the next evaluation
+                nxt = min((step // cfg.eval_every + 1) * cfg.eval_every, cfg.steps)
+                if progress:
+                    progress(nxt - step)
+                step = nxt
+                continue
             # -- one learning step (split brain: act, observe, learn) --------------------------
             u = sensors.target_vector(target)
             c = command(u)
