@@ -30,7 +30,7 @@ from .controllers import AprioriController
 from .fusion import Fusion
 from .metrics import evaluate, step_cap
 from .model_io import save_model
-from .som import ExtendedSOM, SOMParams
+from .som import ExtendedSOM, SOMParams, parse_som_overrides
 
 
 @dataclass
@@ -99,6 +99,7 @@ def apply_settings(case: Case, items: list[str]) -> Case:
     som, batch = dict(case.som), dict(case.batch)
     fusion = None if case.fusion is None else dict(case.fusion)
     changes: dict = {}
+    som_items: list[str] = []
     som_fields = {f.name for f in dataclasses.fields(SOMParams)}
     case_fields = {f.name for f in dataclasses.fields(Case)} - {"name", "som", "batch", "fusion",
                                                                "thesis", "description"}
@@ -116,11 +117,16 @@ def apply_settings(case: Case, items: list[str]) -> Case:
         elif key == "fusion" and value in (None, False):
             fusion = None
         elif key in som_fields:
-            som[key] = value
+            som_items.append(item)  # parsed by the field's type below
         elif key in case_fields:
             changes[key] = value
         else:
             raise ValueError(f"--set {item!r}: unknown parameter {key!r}")
+    if som_items:  # one-line ValueError for a bad value or an out-of-range parameter
+        p = parse_som_overrides(som_items, base=case.som_params())
+        for item in som_items:
+            key = item.partition("=")[0].strip()
+            som[key] = getattr(p, key)
     new = dataclasses.replace(case, som=som, batch=batch, fusion=fusion, **changes)
     if new.controller == "som":
         new.som_params()  # validates; raises a one-line ValueError
