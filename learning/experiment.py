@@ -45,6 +45,8 @@ class Case:
     batch training with ``batch`` (BatchTrainer keyword arguments) before online learning.
     batch_every: 5.6, batch-train on the last ``batch_every`` samples collected while homing.
     fusion: None or Fusion keyword arguments (chapter 6: homing + Braitenberg avoidance).
+    eval_som: SOMParams overrides for the frozen map that is evaluated (deployment rules such
+    as ``angle_rule``; learning is unaffected), empty = evaluate the map as it learns.
     clearance [m]: arena targets keep this distance from obstacles. thesis: reported figures.
     """
 
@@ -64,6 +66,7 @@ class Case:
     batch: dict = field(default_factory=dict)
     batch_every: int | None = None
     fusion: dict | None = None
+    eval_som: dict = field(default_factory=dict)
     clearance: float = 0.08
     thesis: dict | None = None
 
@@ -72,6 +75,10 @@ class Case:
         if t_max is not None and "t_max" not in kw:
             kw["t_max"] = t_max
         return SOMParams(**kw)
+
+    def eval_som_params(self, t_max: int | None = None) -> SOMParams:
+        """The parameters of the map as it is evaluated: som_params with ``eval_som``."""
+        return dataclasses.replace(self.som_params(t_max), **self.eval_som)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -95,14 +102,16 @@ def _parse_value(text: str):
 
 def apply_settings(case: Case, items: list[str]) -> Case:
     """Apply ``--set`` items: a SOMParams field (``rho=0.1``), a Case field (``t=0.256``), or
-    ``batch.KEY=VALUE`` / ``fusion.KEY=VALUE``. One-line ValueError for anything else."""
-    som, batch = dict(case.som), dict(case.batch)
+    ``batch.KEY=VALUE`` / ``fusion.KEY=VALUE`` / ``eval.KEY=VALUE`` (a SOMParams field of the
+    evaluated map only). One-line ValueError for anything else."""
+    som, batch, eval_som = dict(case.som), dict(case.batch), dict(case.eval_som)
     fusion = None if case.fusion is None else dict(case.fusion)
     changes: dict = {}
     som_items: list[str] = []
+    eval_items: list[str] = []
     som_fields = {f.name for f in dataclasses.fields(SOMParams)}
-    case_fields = {f.name for f in dataclasses.fields(Case)} - {"name", "som", "batch", "fusion",
-                                                               "thesis", "description"}
+    case_fields = {f.name for f in dataclasses.fields(Case)} - {
+        "name", "som", "batch", "fusion", "eval_som", "thesis", "description"}
     for item in items:
         key, sep, text = item.partition("=")
         key = key.strip()
@@ -114,6 +123,8 @@ def apply_settings(case: Case, items: list[str]) -> Case:
         elif key.startswith("fusion."):
             fusion = fusion if fusion is not None else {}
             fusion[key[7:]] = value
+        elif key.startswith("eval."):
+            eval_items.append(item[item.index("eval.") + 5:])
         elif key == "fusion" and value in (None, False):
             fusion = None
         elif key in som_fields:
@@ -127,9 +138,16 @@ def apply_settings(case: Case, items: list[str]) -> Case:
         for item in som_items:
             key = item.partition("=")[0].strip()
             som[key] = getattr(p, key)
-    new = dataclasses.replace(case, som=som, batch=batch, fusion=fusion, **changes)
+    if eval_items:  # typed and validated like SOM parameters
+        base = dataclasses.replace(case.som_params(), **eval_som)
+        p = parse_som_overrides(eval_items, base=base)
+        for item in eval_items:
+            key = item.partition("=")[0].strip()
+            eval_som[key] = getattr(p, key)
+    new = dataclasses.replace(case, som=som, batch=batch, fusion=fusion, eval_som=eval_som,
+                              **changes)
     if new.controller == "som":
-        new.som_params()  # validates; raises a one-line ValueError
+        new.eval_som_params()  # validates both; raises a one-line ValueError
     return new
 
 
@@ -216,8 +234,8 @@ def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> di
                 if not record["curve"]["step"] or record["curve"]["step"][-1] != step:
                     pose = robot.pose
                     trace: list = []
-                    ev = evaluate(sim, command, targets, case.t, start_pose, case.cap_base,
-                                  case.cap_per_m, fuse, trace)
+                    ev = evaluate(sim, _eval_command(case, som, command), targets, case.t,
+                                  start_pose, case.cap_base, case.cap_per_m, fuse, trace)
                     robot.place(*pose)  # learning goes on from where it was
                     _add_point(record, step, ev, counters, t0)
                     if out is not None:
@@ -279,6 +297,15 @@ def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> di
     return record
 
 
+def _eval_command(case: Case, som: ExtendedSOM | None, command: Callable) -> Callable:
+    """The command evaluated: the map itself, or a frozen copy with ``case.eval_som``."""
+    if som is None or not case.eval_som:
+        return command
+    frozen = som.copy()
+    frozen.params = dataclasses.replace(som.params, **case.eval_som)
+    return frozen.command
+
+
 def _add_point(record: dict, step: int, ev, counters: dict, t0: float) -> None:
     """Append one evaluation to the run's curve (and the learning counters so far)."""
     c = record["curve"]
@@ -298,7 +325,8 @@ def _save_run(out: Path, cfg: RunConfig, record: dict, som: ExtendedSOM | None,
     _atomic_json(out / "runs" / f"run_{cfg.run}.json", record)
     if som is not None:
         save_model(out / "models" / f"run_{cfg.run}.h5", som,
-                   extra_attrs={"case": cfg.case.name, "run": cfg.run, "seed": record["seed"]})
+                   extra_attrs={"case": cfg.case.name, "run": cfg.run, "seed": record["seed"],
+                                "eval_som": cfg.case.eval_som})
         steps = sorted(snapshots)
         np.savez_compressed(out / "runs" / f"run_{cfg.run}_lattice.npz", steps=np.array(steps),
                             w=np.array([snapshots[s] for s in steps]))

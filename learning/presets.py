@@ -100,10 +100,14 @@ _add(Case("6-nlms", "case 6 with normalised LMS and a 3 mm stop (the remedy)",
           cap_per_m=400.0, thesis={"mpe_m": 0.001, "msd_steps_per_m": 130,
                                     "stable_after": 40000}))
 # Beyond the thesis in the arena (target: MSD <= 40 steps/m without more collisions; a full-speed
-# step of 0.256 s is 0.041 m, so ~25 is the floor): the remedy, with the reflex starting closer
-# to obstacles (readings above 300, ~3.5 cm with the linear IR model), so it turns the robot away
-# less often in open space.
-_add(Case("6-fast", "beyond the thesis in the arena: 6-nlms with the reflex threshold at 300",
-          som=dict(_ARENA, **_REMEDY), t=0.256, world="arena",
-          fusion=dict(_FUSION, threshold=300.0), cap_base=200, cap_per_m=400.0,
+# step of 0.256 s is 0.041 m, so ~25 is the floor): the remedy, learning exactly as 6-nlms, with
+# one deployment rule for the evaluated map. At t = 0.256 s one step turns the robot by at most
+# ~1.5 rad, so a single arc can only reach targets within ~0.8 rad of the heading; the neurons
+# beyond that are a few strays (won by collisions and reflex moves) whose M turns the robot in
+# slow circles around targets at the side or behind. angle_rule "turn" with span_gap 0.2 rad
+# spins towards any target outside the contiguous core of the map's angles instead.
+_add(Case("6-fast", "beyond the thesis in the arena: 6-nlms, evaluated with turns on the spot "
+                    "towards targets outside the map's core angle span",
+          som=dict(_ARENA, **_REMEDY), t=0.256, world="arena", fusion=_FUSION,
+          eval_som=dict(angle_rule="turn", span_gap=0.2), cap_base=200, cap_per_m=400.0,
           thesis={"mpe_m": 0.001, "msd_steps_per_m": 40, "note": "this project's target MSD"}))

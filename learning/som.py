@@ -102,6 +102,7 @@ class SOMParams:
     far_rule: str = "faithful"
     stop_distance: float = 0.0
     angle_rule: str = "faithful"
+    span_gap: float | None = None
 
     def __post_init__(self) -> None:
         self.validate()
@@ -127,7 +128,7 @@ class SOMParams:
                     "nlms_eps"]
         positive += [n for n, o in (("sigma1", "sigma0"), ("sigma_m1", "sigma_m0"))
                      if getattr(self, o) is not None]
-        positive += [n for n in ("sigma0", "sigma_m0", "output_sigma")
+        positive += [n for n in ("sigma0", "sigma_m0", "output_sigma", "span_gap")
                      if getattr(self, n) is not None]
         for name in positive:
             v = getattr(self, name)
@@ -306,8 +307,7 @@ class ExtendedSOM:
         sigma = None if (form or p.output) == "simple" else (
             p.output_sigma if p.output_sigma is not None else self._rates()[3])
         if p.angle_rule != "faithful":
-            wa = self.w_[:, 1]
-            lo, hi = float(wa.min()), float(wa.max())
+            lo, hi = self.angle_span()
             if p.angle_rule == "clip":
                 u1 = min(max(u1, lo), hi)
             elif not lo <= u1 <= hi:  # "turn": target angle beyond the span of the map
@@ -322,6 +322,20 @@ class ExtendedSOM:
             d, a = self.w_[s].tolist()  # eqs. 12, 16: w_s in place of u
             c0, c1 = m00 * d + m01 * a, m10 * d + m11 * a
         return np.array([c0, c1])
+
+    def angle_span(self) -> tuple[float, float]:
+        """The angles [rad] the map knows moves for: [min_r a_r, max_r a_r], or with
+        ``span_gap`` the contiguous core around a = 0 (see :class:`SOMParams`)."""
+        a = np.sort(self.w_[:, 1])
+        gap = self.params.span_gap
+        if gap is None:
+            return float(a[0]), float(a[-1])
+        i0 = int(np.argmin(np.abs(a)))
+        wide = np.flatnonzero(np.diff(a) > gap)  # gap k lies between a[k] and a[k + 1]
+        left, right = wide[wide < i0], wide[wide >= i0]
+        lo = a[left[-1] + 1] if left.size else a[0]
+        hi = a[right[0]] if right.size else a[-1]
+        return float(lo), float(hi)
 
     def _turn(self, d: float, a: float, sigma: float | None) -> np.ndarray:
         """Angle rule "turn": spin on the spot by ~a, scaled from the winner's own command."""

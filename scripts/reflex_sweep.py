@@ -4,7 +4,9 @@
 Sends the a-priori controller (the analytic optimum on the nominal robot, SPEC §7), fused with
 the Braitenberg reflex at each gain x threshold, to case 6's evaluation targets, and prints MSD
 and contact steps (mean over --seeds). It separates what the reflex costs from what learning
-costs: no learned map can beat the a-priori controller under the same reflex.
+costs. The a-priori controller stops within the case's ``stop_distance`` (3 mm for 6-nlms, as
+the learner does; ``--d-stop`` overrides it): its own default, a quarter of the 2 mm one speed
+unit moves a wheel in a 0.256 s step, makes it dither next to every target for several steps.
 
     python scripts/reflex_sweep.py --gains 2,4,6,8 --thresholds 100,300,500,700 --seeds 3 [--json]
 """
@@ -39,12 +41,15 @@ def main(argv=None) -> int:
     ap.add_argument("--gains", type=floats, default=[2, 4, 6, 8])
     ap.add_argument("--thresholds", type=floats, default=[100, 300, 500, 700])
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--d-stop", type=float, default=None,
+                    help="a-priori stop distance [m] (default: the case's stop_distance)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     if args.case not in CASES or CASES[args.case].fusion is None:
         print(f"error: case {args.case!r} is not a fused (arena) case", file=sys.stderr)
         return 2
     case = CASES[args.case]
+    d_stop = args.d_stop if args.d_stop is not None else case.som.get("stop_distance") or None
     rows = []
     for gain in args.gains:
         for thr in args.thresholds:
@@ -52,7 +57,7 @@ def main(argv=None) -> int:
             got = []
             for seed in range(args.seeds):
                 with Simulation(world=case.world, seed=seed) as sim:
-                    ev = evaluate(sim, AprioriController(dt=case.t).command,
+                    ev = evaluate(sim, AprioriController(dt=case.t, d_stop=d_stop).command,
                                   eval_targets(case, sim), case.t, sim.robot.pose,
                                   case.cap_base, case.cap_per_m, fuse)
                 got.append((ev.msd_steps_per_m, ev.contact_steps, ev.capped, ev.mpe_m))
@@ -61,8 +66,11 @@ def main(argv=None) -> int:
                          "contact_steps": g[:, 1].mean(), "capped": int(g[:, 2].sum()),
                          "mpe_m": g[:, 3].mean()})
     if args.json:
-        print(json.dumps({"case": case.name, "seeds": args.seeds, "rows": rows}))
+        print(json.dumps({"case": case.name, "seeds": args.seeds, "d_stop_m": d_stop,
+                          "rows": rows}))
     else:
+        print(f"a-priori controller, stop within {d_stop} m" if d_stop else
+              "a-priori controller, default stop")
         print(f"{'gain':>5} {'threshold':>9} {'MSD':>7} {'contacts':>9} {'capped':>7}")
         for r in rows:
             print(f"{r['gain']:>5g} {r['threshold']:>9g} {r['msd_steps_per_m']:>7.1f} "

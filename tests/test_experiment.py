@@ -14,9 +14,10 @@ import pytest
 from khepera.params import RobotParams
 from khepera.sim import Simulation
 from learning.controllers import AprioriController
-from learning.experiment import RunConfig, apply_settings, run_one
+from learning.experiment import RunConfig, _eval_command, apply_settings, run_one
 from learning.metrics import evaluate
 from learning.presets import CASES
+from learning.som import ExtendedSOM
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "scripts" / "reproduce.py"
@@ -46,9 +47,23 @@ def test_settings_are_validated():
     case = apply_settings(CASES["5.3"], ["rho=0.1", "t=0.512", "sigma0=none", "batch.phi=0.2"])
     assert case.som["rho"] == 0.1 and case.t == 0.512 and case.som["sigma0"] is None
     assert case.batch["phi"] == 0.2
-    for bad in ("nonsense=1", "rho", "rho=-1"):
+    for bad in ("nonsense=1", "rho", "rho=-1", "eval.span_gap=-1", "eval.bogus=1"):
         with pytest.raises(ValueError):
             apply_settings(CASES["5.3"], [bad])
+
+
+def test_eval_settings_change_only_the_evaluated_map():
+    case = apply_settings(CASES["5.3-nlms"], ["eval.angle_rule=turn", "eval.span_gap=0.2"])
+    assert case.eval_som == {"angle_rule": "turn", "span_gap": 0.2}
+    assert "angle_rule" not in case.som
+    p = case.eval_som_params()
+    assert p.angle_rule == "turn" and p.span_gap == 0.2 and p.m_rule == "nlms"
+    assert case.som_params().angle_rule == "faithful"
+    som = ExtendedSOM(case.som_params(), seed=0)
+    command = _eval_command(case, som, som.command)
+    assert command.__self__ is not som and command.__self__.params == p
+    assert som.params.angle_rule == "faithful"  # the learning map is untouched
+    assert _eval_command(CASES["5.3-nlms"], som, som.command) == som.command
 
 
 def run_script(*args, **kw):

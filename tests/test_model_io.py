@@ -95,6 +95,7 @@ def test_files_from_before_an_added_parameter_still_load(tmp_path, trained):
     path = save_model(tmp_path / "old.h5", trained)
     with h5py.File(path, "r+") as f:
         del f["som"].attrs["angle_rule"]
+        del f["som"].attrs["span_gap"]
     som = load_model(path)
-    assert som.params.angle_rule == "faithful"
+    assert som.params.angle_rule == "faithful" and som.params.span_gap is None
     assert np.array_equal(som.M_, trained.M_)

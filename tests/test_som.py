@@ -204,3 +204,25 @@ def test_angle_rule_turn_spins_towards_the_target():
     # never "arrived" outside the span: at least one unit each way
     som.M_[:] = np.array([[50.0, -0.1], [50.0, 0.1]])
     assert som.command((0.02, 1.2)) == (-1, 1)
+
+
+def test_span_gap_keeps_the_core_of_the_angles_around_zero():
+    p = SOMParams(X=3, Y=3, K=3, d_max=0.1, a_min=-0.8, a_max=0.8, span_gap=0.3)
+    som = ExtendedSOM(p, seed=0)  # angle columns at -0.8, 0, 0.8: gaps of 0.8 > 0.3
+    assert som.angle_span() == pytest.approx((0.0, 0.0))
+    som.w_[:, 1] = [-2.5, -0.4, -0.3, -0.1, 0.05, 0.2, 0.4, 1.2, 1.3]
+    assert som.angle_span() == pytest.approx((-0.4, 0.4))  # -2.5 and 1.2, 1.3 are strays
+    som.params = SOMParams(**dict(p.to_dict(), span_gap=None))
+    assert som.angle_span() == pytest.approx((-2.5, 1.3))
+    with pytest.raises(ValueError, match="span_gap"):
+        SOMParams(span_gap=0.0)
+
+
+def test_angle_rule_turn_with_span_gap_spins_for_angles_only_strays_cover():
+    som = _edge_map("turn")
+    som.params = SOMParams(**dict(som.params.to_dict(), span_gap=0.5))
+    som.w_[:, 1] = [-0.2, 0.0, 1.0] * 3  # column at a = 1 is a stray (gap 1.0 > 0.5)
+    c = som.output((0.02, 0.8))
+    assert c[0] == pytest.approx(-c[1]) and c[1] > 0  # a spin to the left, not an arc
+
+
