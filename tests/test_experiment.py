@@ -127,6 +127,12 @@ def test_results_table_reads_what_the_runner_wrote(tmp_path):
     assert table.returncode == 0, table.stderr
     rows = [line for line in table.stdout.splitlines() if line.startswith("| r |")]
     assert len(rows) == 2
+    table = subprocess.run([sys.executable, str(ROOT / "scripts" / "results_table.py"), str(out),
+                            "--steps", "0,10", "--collisions"], capture_output=True, text=True,
+                           timeout=60)
+    assert table.returncode == 0, table.stderr
+    rows = [line for line in table.stdout.splitlines() if line.startswith("| r |")]
+    assert len(rows) == 3 and "(2 evaluations)" in rows[-1]
     bad = subprocess.run([sys.executable, str(ROOT / "scripts" / "results_table.py"),
                           str(tmp_path / "missing")], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr.startswith("error: ")
