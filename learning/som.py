@@ -65,10 +65,11 @@ class SOMParams:
     M is fitted on few, colinear samples; near a target at ~90 deg this can give an arc whose
     radius equals the target distance, a closed loop in which the robot orbits the target for
     ever. "clip": a is clipped into the span (u = [d, clip(a)]), so the map only commands
-    chord angles it has seen. "turn": turn on the spot to face the target: with s the winner
-    of u and c_s = M_s w_s its own command (a chord at angle a_s turns the robot by 2 a_s),
-    output (-D/2, D/2), D = |c_s,R - c_s,L| a / (2 a_s), at least 1 unit each way towards the
-    target (never (0, 0) for a target outside the span); the target is then ahead, in the span.
+    chord angles it has seen. "turn": turn on the spot to face the target: output (-D/2, D/2),
+    D = k a, at least 1 unit each way towards the target (never (0, 0) for a target outside the
+    span); the target is then ahead, in the span. k [units per rad] is the map's own turning
+    gain (:meth:`ExtendedSOM.turn_gain`): the wheel difference its neurons command per radian
+    of turn (an arc with chord angle a_r turns the robot by 2 a_r).
     """
 
     X: int = 15
@@ -337,13 +338,27 @@ class ExtendedSOM:
         hi = a[right[0]] if right.size else a[-1]
         return float(lo), float(hi)
 
+    def turn_gain(self) -> float:
+        """Units of wheel difference c_R - c_L per radian of turn, as the map has learned it.
+
+        Ratio of sums over the neurons inside :meth:`angle_span` with |a_r| >= 0.05 rad:
+        k = sum_r sgn(a_r) (c_R - c_L)_r / sum_r 2 |a_r|, where c_r = M_r w_r is the neuron's
+        own command (clamped to the command range) and an arc whose chord is at angle a_r
+        turns the robot by 2 a_r. 0 when no neuron qualifies or the map turns the wrong way.
+        """
+        p = self.params
+        lo, hi = self.angle_span()
+        a = self.w_[:, 1]
+        use = (a >= lo) & (a <= hi) & (np.abs(a) >= 0.05)
+        if not use.any():
+            return 0.0
+        c = np.clip(np.einsum("rij,rj->ri", self.M_[use], self.w_[use]), p.cmin, p.cmax)
+        k = float(np.sum(np.sign(a[use]) * (c[:, 1] - c[:, 0])) / np.sum(2.0 * np.abs(a[use])))
+        return max(k, 0.0)
+
     def _turn(self, d: float, a: float, sigma: float | None) -> np.ndarray:
-        """Angle rule "turn": spin on the spot by ~a, scaled from the winner's own command."""
-        s = self.winner((d, a))
-        ds, as_ = self.w_[s].tolist()
-        m00, m01, m10, m11 = self._local_M(s, sigma)
-        diff = (m10 - m00) * ds + (m11 - m01) * as_  # c_R - c_L of M_s w_s: turns by 2 a_s
-        half = abs(0.25 * diff * a / as_) if abs(as_) > 1e-9 else 0.0
+        """Angle rule "turn": spin on the spot by ~a with the map's own turning gain."""
+        half = abs(0.5 * self.turn_gain() * a)
         half = math.copysign(max(half, 1.0), a)  # at least one unit, towards the target
         return np.array([-half, half])
 

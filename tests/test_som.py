@@ -222,7 +222,11 @@ def test_angle_rule_turn_with_span_gap_spins_for_angles_only_strays_cover():
     som = _edge_map("turn")
     som.params = SOMParams(**dict(som.params.to_dict(), span_gap=0.5))
     som.w_[:, 1] = [-0.2, 0.0, 1.0] * 3  # column at a = 1 is a stray (gap 1.0 > 0.5)
-    c = som.output((0.02, 0.8))
-    assert c[0] == pytest.approx(-c[1]) and c[1] > 0  # a spin to the left, not an arc
+    som.M_[2::3] = 0.0  # ... with an M fitted on nothing
+    # the turning gain comes from the core neurons (a = -0.2: c_R - c_L = 10 per rad of chord
+    # angle, i.e. 5 units per rad of turn), not from the stray winner
+    assert som.turn_gain() == pytest.approx(5.0)
+    assert np.allclose(som.output((0.02, 0.8)), [-2.0, 2.0])  # a spin by 0.8 rad, not an arc
+    assert np.allclose(som.output((0.02, -0.5)), [1.25, -1.25])
 
 
