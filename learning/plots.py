@@ -15,7 +15,8 @@ import numpy as np  # noqa: E402
 
 
 def plot_curves(results: dict, path: Path) -> Path:
-    """MPE and MSD against time step: mean over runs, min-max band, the thesis' value dashed."""
+    """MPE and MSD against time step: mean over runs, min-max band, the thesis' value dashed
+    (and this project's target for the case, ``thesis["target_<key>"]``, dotted)."""
     runs = [r for r in results["runs"] if r["curve"]["step"]]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     n = min(len(r["curve"]["step"]) for r in runs) if runs else 0
@@ -33,6 +34,9 @@ def plot_curves(results: dict, path: Path) -> Path:
                             alpha=0.15, label="min-max")
         if key in thesis:
             ax.axhline(thesis[key], ls="--", color="C3", label=f"thesis {thesis[key]:g}")
+        if f"target_{key}" in thesis:
+            value = thesis[f"target_{key}"]
+            ax.axhline(value, ls=":", color="C2", lw=1.5, label=f"target {value:g}")
         ax.set_xlabel("time step")
         ax.set_ylabel(f"{label} [{unit}]")
         ax.set_yscale("log")

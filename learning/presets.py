@@ -110,4 +110,5 @@ _add(Case("6-fast", "beyond the thesis in the arena: 6-nlms, evaluated with turn
                     "towards targets outside the map's core angle span",
           som=dict(_ARENA, **_REMEDY), t=0.256, world="arena", fusion=_FUSION,
           eval_som=dict(angle_rule="turn", span_gap=0.2), cap_base=200, cap_per_m=400.0,
-          thesis={"mpe_m": 0.001, "msd_steps_per_m": 40, "note": "this project's target MSD"}))
+          thesis={"mpe_m": 0.001, "msd_steps_per_m": 130, "stable_after": 40000,
+                  "target_msd_steps_per_m": 40}))
