@@ -2,7 +2,7 @@
 
     python scripts/hil_test.py --port URL --model MODEL.h5 [--points fig40|FILE.csv]
         [--feedback N] [--baud B] [--t 1.024] [--out FILE.json|FILE.csv]
-        [--babble N --babble-out DATA.h5] [--learn STEPS --checkpoint MODEL.h5]
+        [--babble N --babble-out DATA.h5] [--learn STEPS --checkpoint MODEL.h5 --avoid 4]
 
 One-step test: for each target (d [m], a [rad]) the position counters are reset, the command is
 computed from the model, run for one step of t s, the motors are stopped, the encoders read and
@@ -10,6 +10,10 @@ the end point estimated by odometry (nominal geometry). The self-positioning err
 distance between that estimate and the target. ``--feedback N`` allows up to N steps per target,
 each command computed from the odometry estimate (the thesis could not do this). The table is
 grouped as in Fig. 40: d >= 0.1 m, and the shorter targets.
+
+``--learn`` sums the homing command with the Braitenberg reflex on the robot's IR readings
+(gain ``--avoid``, 4 as in case 6; 0 turns it off) so that a learning robot turns away from
+walls, and learns from the command it actually sent (chapter 6).
 
 URL is anything pyserial opens: /dev/ttyUSB0, socket://host:port, a pty path from
 ``python -m hil.emulator --pty``. Against an emulator running at ``--speedup X`` pass the same
@@ -182,10 +186,15 @@ def run_babble(robot, sensors, n: int, out: str, t: float, seed: int, cmin: int,
 
 
 def run_learn(robot, sensors, som, steps: int, t: float, seed: int, checkpoint: str,
-              every: int, radius: float, cap: int, parameters: dict, log=print) -> dict:
+              every: int, radius: float, cap: int, parameters: dict, log=print,
+              fuse=None) -> dict:
     """Split-brain online learning (SPEC §4) on the robot: act on a random target within
     ``radius`` m of the start, learn the sample (v, c) at once; a new target when the map says
-    "arrived" or after ``cap`` steps; checkpoint every ``every`` steps and at the end."""
+    "arrived" or after ``cap`` steps; checkpoint every ``every`` steps and at the end.
+
+    ``fuse`` (a :class:`learning.fusion.Fusion`, chapter 6): the homing command is summed with
+    the Braitenberg reflex on the robot's proximity readings before it is sent, and the sample
+    pairs v with the command sent; arrival is decided by the homing command."""
     from learning.model_io import save_model
 
     rng = np.random.default_rng(seed)
@@ -196,13 +205,17 @@ def run_learn(robot, sensors, som, steps: int, t: float, seed: int, checkpoint: 
 
     robot.reset_encoders(0, 0)
     sensors.reset()
-    target, on_target, reached, learned = new_target(), 0, 0, 0
+    target, on_target, reached, learned, reflex = new_target(), 0, 0, 0, 0
     for step in range(1, steps + 1):
         c = tuple(int(x) for x in som.command(sensors.target_vector(target)))
         if c == (0, 0) or on_target >= cap:
             reached += c == (0, 0)
             target, on_target = new_target(), 0
             c = tuple(int(x) for x in som.command(sensors.target_vector(target)))
+        if fuse is not None:
+            fused = fuse(c, robot.read_proximity())
+            reflex += fused != c
+            c = fused
         sensors.begin_step()
         robot.drive(c[0], c[1], t)
         v = sensors.displacement()
@@ -213,7 +226,8 @@ def run_learn(robot, sensors, som, steps: int, t: float, seed: int, checkpoint: 
             save_model(checkpoint, som, extra_attrs=dict(parameters, hil_steps=step))
             log(f"step {step}: checkpoint {checkpoint} (t={som.t_}, targets reached {reached})")
     robot.stop()
-    return {"steps": steps, "learned": learned, "targets_reached": reached}
+    return {"steps": steps, "learned": learned, "targets_reached": reached,
+            "reflex_steps": reflex}
 
 
 # -- command line ---------------------------------------------------------------------------
@@ -243,6 +257,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--checkpoint-every", type=int, default=100, metavar="K")
     ap.add_argument("--radius", type=float, default=0.3, help="learning target radius [m]")
     ap.add_argument("--cap", type=int, default=30, help="learning steps per target")
+    ap.add_argument("--avoid", type=float, default=4.0, metavar="GAIN",
+                    help="--learn: Braitenberg avoidance gain fused with homing (chapter 6; "
+                         "0 = off)")
     ap.add_argument("--quiet", action="store_true")
     return ap
 
@@ -260,6 +277,8 @@ def check_args(args) -> None:
         raise ValueError("--babble N needs N >= 1 and --babble-out DATA.h5")
     if args.learn is not None and (args.learn < 1 or not args.checkpoint):
         raise ValueError("--learn STEPS needs STEPS >= 1 and --checkpoint MODEL.h5")
+    if not (math.isfinite(args.avoid) and args.avoid >= 0):
+        raise ValueError(f"--avoid {args.avoid}: must be >= 0")
     if args.checkpoint_every < 1:
         raise ValueError(f"--checkpoint-every {args.checkpoint_every}: must be >= 1")
     if args.out and Path(args.out).suffix.lower() not in (".json", ".csv"):
@@ -289,9 +308,20 @@ def run(args, log=print) -> dict:
                 result["babble"] = {"samples": n, "file": args.babble_out}
                 log(f"babbling: {n} samples written to {args.babble_out}")
             elif args.learn is not None:
+                from learning.fusion import Fusion
+
+                fuse = None
+                if args.avoid > 0:
+                    fuse = Fusion(cmin=som.params.cmin, cmax=som.params.cmax, gain=args.avoid)
+                parameters.update(avoid_gain=args.avoid)
                 result["learn"] = run_learn(
                     robot, sensors, som, args.learn, args.t, args.seed, args.checkpoint,
-                    args.checkpoint_every, args.radius, args.cap, parameters, log=log)
+                    args.checkpoint_every, args.radius, args.cap, parameters, log=log,
+                    fuse=fuse)
+                le = result["learn"]
+                log(f"learning: {le['steps']} steps, {le['learned']} samples learned, "
+                    f"{le['targets_reached']} targets reached, reflex active in "
+                    f"{le['reflex_steps']} steps")
             else:
                 rows = []
                 for d, a in points:

@@ -126,6 +126,31 @@ def test_learn_checkpoints_and_babble(emulator, model, tmp_path):
     assert np.all(np.abs(dataset.c) <= 20) and np.any(dataset.v[:, 0] > 0)
 
 
+BOX = """name = "box"
+description = "a 10 x 10 cm box: the IR sensors see walls"
+[bounds]
+size = [0.10, 0.10]
+[robot]
+start = [0.0, 0.0, 0.0]
+"""
+
+
+@pytest.mark.parametrize("gain,active", [("4", True), ("0", False)])
+def test_learn_fuses_the_reflex_on_the_robot(emulator, model, tmp_path, gain, active):
+    world = tmp_path / "box.toml"
+    world.write_text(BOX)
+    url = emulator("--listen", "127.0.0.1:0", "--world", str(world))
+    out = tmp_path / "learn.json"
+    run = hil_test("--port", url, "--model", str(model), "--speedup", "25", "--learn", "6",
+                   "--checkpoint", str(tmp_path / "m.h5"), "--t", "0.256", "--avoid", gain,
+                   "--out", str(out))
+    assert run.returncode == 0, run.stderr
+    res = json.loads(out.read_text())
+    assert res["parameters"]["avoid_gain"] == float(gain)
+    assert (res["learn"]["reflex_steps"] > 0) == active
+    assert "reflex active in" in run.stdout
+
+
 def test_bad_input_is_one_line_error(model, tmp_path):
     run = hil_test("--port", "loop://", "--model", str(model), "--points",
                    str(tmp_path / "missing.csv"))
