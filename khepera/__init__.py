@@ -4,4 +4,4 @@ Everything above this package (``learning``, ``hil``, ``scripts``) talks to a ro
 :class:`khepera.interface.Robot`; nothing here imports from those packages.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
