@@ -12,8 +12,11 @@ each command computed from the odometry estimate (the thesis could not do this).
 grouped as in Fig. 40: d >= 0.1 m, and the shorter targets.
 
 ``--learn`` sums the homing command with the Braitenberg reflex on the robot's IR readings
-(gain ``--avoid``, 4 as in case 6; 0 turns it off) so that a learning robot turns away from
-walls, and learns from the command it actually sent (chapter 6).
+(gain ``--avoid``; 0 turns it off) so that a learning robot turns away from walls, and learns
+from the command it actually sent (chapter 6). The default 6, not case 6's 4: with an obstacle
+dead ahead (sensors 2 and 3 saturated) the reflex adds (5 - 9) x gain to each wheel, which
+must outweigh a full-speed homing command of 20 units, or the robot keeps pushing into the
+obstacle (in the simulator's dynamic backend it then sticks there; the kinematic one slides).
 
 URL is anything pyserial opens: /dev/ttyUSB0, socket://host:port, a pty path from
 ``python -m hil.emulator --pty``. Against an emulator running at ``--speedup X`` pass the same
@@ -257,9 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--checkpoint-every", type=int, default=100, metavar="K")
     ap.add_argument("--radius", type=float, default=0.3, help="learning target radius [m]")
     ap.add_argument("--cap", type=int, default=30, help="learning steps per target")
-    ap.add_argument("--avoid", type=float, default=4.0, metavar="GAIN",
+    ap.add_argument("--avoid", type=float, default=6.0, metavar="GAIN",
                     help="--learn: Braitenberg avoidance gain fused with homing (chapter 6; "
-                         "0 = off)")
+                         "0 = off; >= 6 backs a full-speed robot off an obstacle ahead)")
     ap.add_argument("--quiet", action="store_true")
     return ap
 

@@ -8,7 +8,8 @@ costs. The a-priori controller stops within the case's ``stop_distance`` (3 mm f
 the learner does; ``--d-stop`` overrides it): its own default, a quarter of the 2 mm one speed
 unit moves a wheel in a 0.256 s step, makes it dither next to every target for several steps.
 
-    python scripts/reflex_sweep.py --gains 2,4,6,8 --thresholds 100,300,500,700 --seeds 3 [--json]
+    python scripts/reflex_sweep.py --gains 2,4,6,8 --thresholds 100,300,500,700 --seeds 3 \
+        [--backend dynamic] [--json]
 """
 
 from __future__ import annotations
@@ -41,6 +42,8 @@ def main(argv=None) -> int:
     ap.add_argument("--gains", type=floats, default=[2, 4, 6, 8])
     ap.add_argument("--thresholds", type=floats, default=[100, 300, 500, 700])
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--backend", "--physics", choices=("kinematic", "dynamic"),
+                    default="kinematic")
     ap.add_argument("--d-stop", type=float, default=None,
                     help="a-priori stop distance [m] (default: the case's stop_distance)")
     ap.add_argument("--json", action="store_true")
@@ -56,7 +59,7 @@ def main(argv=None) -> int:
             fuse = Fusion(**dict(case.fusion, gain=gain, threshold=thr))
             got = []
             for seed in range(args.seeds):
-                with Simulation(world=case.world, seed=seed) as sim:
+                with Simulation(world=case.world, physics=args.backend, seed=seed) as sim:
                     ev = evaluate(sim, AprioriController(dt=case.t, d_stop=d_stop).command,
                                   eval_targets(case, sim), case.t, sim.robot.pose,
                                   case.cap_base, case.cap_per_m, fuse)
@@ -67,10 +70,11 @@ def main(argv=None) -> int:
                          "mpe_m": g[:, 3].mean()})
     if args.json:
         print(json.dumps({"case": case.name, "seeds": args.seeds, "d_stop_m": d_stop,
+                          "physics": args.backend,
                           "rows": rows}))
     else:
-        print(f"a-priori controller, stop within {d_stop} m" if d_stop else
-              "a-priori controller, default stop")
+        print((f"a-priori controller, stop within {d_stop} m" if d_stop else
+               "a-priori controller, default stop") + f", {args.backend} backend")
         print(f"{'gain':>5} {'threshold':>9} {'MSD':>7} {'contacts':>9} {'capped':>7}")
         for r in rows:
             print(f"{r['gain']:>5g} {r['threshold']:>9g} {r['msd_steps_per_m']:>7.1f} "
