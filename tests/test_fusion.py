@@ -25,6 +25,36 @@ def test_fusion_adds_the_reflex_and_clamps():
     assert right > left
 
 
+WALL_AHEAD = """name = "wall"
+description = "one wall 1 mm ahead of the robot's front"
+[[obstacles]]
+kind = "box"
+position = [0.0385, 0.0]
+size = [0.02, 0.3, 0.05]
+[robot]
+start = [0.0, 0.0, 0.0]
+"""
+
+
+def test_full_speed_into_a_wall_gain_4_keeps_pushing_gain_6_backs_off(tmp_path):
+    saturated = [0, 0, 1023, 1023, 0, 0, 0, 0]  # sensors 2 and 3: an obstacle dead ahead
+    assert min(Fusion(gain=4.0)((20, 20), saturated)) > 0  # 20 + (5 - 9) * 4 = +4
+    assert max(Fusion(gain=6.0)((20, 20), saturated)) < 0  # 20 + (5 - 9) * 6 = -4
+    world = tmp_path / "wall.toml"
+    world.write_text(WALL_AHEAD)
+    # with wheel friction (dynamic backend) gain 4 leaves the robot pressed against the wall;
+    # gain 6 gets it off and turned away within 8 steps of 0.256 s
+    for gain, escapes in ((4.0, False), (6.0, True)):
+        fuse = Fusion(gain=gain)
+        with Simulation(world=world, physics="dynamic", seed=0) as sim:
+            robot = sim.robot
+            for _ in range(8):
+                c = fuse((20, 20), robot.read_proximity())
+                robot.drive(c[0], c[1], 0.256)
+            assert robot.in_contact != escapes, (gain, robot.pose)
+            assert (robot.pose[0] < -0.02) == escapes, (gain, robot.pose)
+
+
 def test_a_fused_learning_run_in_the_arena_stays_inside_and_moves():
     case = CASES["6-nlms"]
     som = ExtendedSOM(case.som_params(), seed=1)
