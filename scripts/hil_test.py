@@ -5,7 +5,7 @@
         [--babble N --babble-out DATA.h5] [--learn STEPS --checkpoint MODEL.h5 --avoid 4]
 
 One-step test: for each target (d [m], a [rad]) the position counters are reset, the command is
-computed from the model, run for one step of t s, the motors are stopped, the encoders read and
+computed from the model (with the deployment rules recorded in it, ``eval_som``, if any), run for one step of t s, the motors are stopped, the encoders read and
 the end point estimated by odometry (nominal geometry). The self-positioning error is the
 distance between that estimate and the target. ``--feedback N`` allows up to N steps per target,
 each command computed from the odometry estimate (the thesis could not do this). The table is
@@ -85,11 +85,23 @@ def read_points(spec: str) -> list[tuple[float, float]]:
 
 
 def load_controller(path: str):
+    """The map (it learns with ``--learn``) and the controller of the one-step test: the map
+    with the deployment rules its runner recorded (``eval_som``, e.g. case 6-fast's), if any."""
+    from dataclasses import replace
+
     from learning.controllers import SOMController
     from learning.model_io import load_model
 
     som = load_model(path)
-    return som, SOMController(som)
+    rules = som.file_attrs_.get("eval_som") or {}
+    deployed = som
+    if rules:
+        deployed = som.copy()
+        try:
+            deployed.params = replace(som.params, **rules)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{path}: bad eval_som attribute {rules!r} ({exc})") from None
+    return som, SOMController(deployed)
 
 
 # -- the one-step test ----------------------------------------------------------------------

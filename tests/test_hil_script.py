@@ -151,6 +151,23 @@ def test_learn_fuses_the_reflex_on_the_robot(emulator, model, tmp_path, gain, ac
     assert "reflex active in" in run.stdout
 
 
+def test_the_one_step_controller_uses_the_recorded_deployment_rules(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("hil_test", ROOT / "scripts" / "hil_test.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    som = ExtendedSOM(SOMParams(), seed=0)
+    path = save_model(tmp_path / "m.h5", som,
+                      extra_attrs={"eval_som": {"angle_rule": "turn", "span_gap": 0.2}})
+    learner, controller = mod.load_controller(str(path))
+    assert learner.params.angle_rule == "faithful"
+    assert controller.som.params.angle_rule == "turn" and controller.som.params.span_gap == 0.2
+    plain = save_model(tmp_path / "plain.h5", som)
+    learner, controller = mod.load_controller(str(plain))
+    assert controller.som is learner
+
+
 def test_bad_input_is_one_line_error(model, tmp_path):
     run = hil_test("--port", "loop://", "--model", str(model), "--points",
                    str(tmp_path / "missing.csv"))
