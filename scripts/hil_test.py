@@ -5,8 +5,9 @@
         [--babble N --babble-out DATA.h5] [--learn STEPS --checkpoint MODEL.h5 --avoid 4]
 
 One-step test: for each target (d [m], a [rad]) the position counters are reset, the command is
-computed from the model (with the deployment rules recorded in it, ``eval_som``, if any), run for one step of t s, the motors are stopped, the encoders read and
-the end point estimated by odometry (nominal geometry). The self-positioning error is the
+computed from the model (with the deployment rules recorded in it, ``eval_som``, if any), run
+for one step of t s, the motors are stopped, the encoders read and the end point estimated by
+odometry (nominal geometry). The self-positioning error is the
 distance between that estimate and the target. ``--feedback N`` allows up to N steps per target,
 each command computed from the odometry estimate (the thesis could not do this). The table is
 grouped as in Fig. 40: d >= 0.1 m, and the shorter targets.
