@@ -127,39 +127,57 @@ class RobotParams:
         return dataclasses.replace(self, **changes)
 
 
-def _field_types() -> dict[str, type]:
-    types = {"float": float, "int": int, "str": str}
-    return {f.name: types[f.type] for f in fields(RobotParams)}
+def apply_overrides(base, items: Iterable[str], flag: str, placeholder: str = "KEY",
+                    noun: str = "key"):
+    """A copy of the dataclass ``base`` with ``KEY=VALUE`` strings (a command-line ``flag``)
+    applied, each value parsed by its field's type: int, float (finite), str, bool
+    (true/false/1/0) and ``none`` / ``null`` where the field allows None.
 
-
-def parse_overrides(items: Iterable[str], base: RobotParams | None = None) -> RobotParams:
-    """Apply ``KEY=VALUE`` strings (``--robot`` on the command line) to ``base``.
-
-    Raises ValueError with a one-line message for an unknown key, a malformed item or a value
-    that does not parse or is out of range.
+    Raises ValueError with a one-line message for a malformed item, an unknown key, a value
+    that does not parse, or one the dataclass's own validation refuses.
     """
-    base = base or RobotParams()
-    types = _field_types()
+    kinds = {f.name: str(f.type) for f in fields(base)}
     changes: dict[str, object] = {}
     for item in items:
-        key, sep, text = item.partition("=")
-        key = key.strip()
+        key, sep, text = str(item).partition("=")
+        key, text = key.strip(), text.strip()
         if not sep or not key:
-            raise ValueError(f"--robot {item!r}: expected KEY=VALUE")
-        if key not in types:
-            raise ValueError(f"--robot {item!r}: unknown key {key!r} (known: "
-                             f"{', '.join(sorted(types))})")
-        kind = types[key]
-        try:
-            value = kind(text.strip()) if kind is not int else int(float(text.strip()))
-            if kind is int and float(text.strip()) != value:
-                raise ValueError
-        except ValueError:
-            raise ValueError(f"--robot {item!r}: {text!r} is not a valid {kind.__name__}") from None
-        if kind is float and not math.isfinite(value):
-            raise ValueError(f"--robot {item!r}: {text!r} is not a finite number")
-        changes[key] = value
+            raise ValueError(f"{flag} {item!r}: expected {placeholder}=VALUE")
+        if key not in kinds:
+            raise ValueError(f"{flag} {item!r}: unknown {noun} {key!r} (known: "
+                             f"{', '.join(sorted(kinds))})")
+        changes[key] = _parse_value(text, kinds[key], f"{flag} {item!r}")
     try:
         return dataclasses.replace(base, **changes)
     except ValueError as exc:
-        raise ValueError(f"--robot: {exc}") from None
+        raise ValueError(f"{flag}: {exc}") from None
+
+
+def _parse_value(text: str, kind: str, where: str):
+    """``text`` as a value of the field type ``kind`` (its annotation, as a string)."""
+    try:
+        if text.lower() in ("none", "null") and "None" in kind:
+            return None
+        if kind.startswith("bool"):
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError
+            return text.lower() in ("true", "1")
+        if kind.startswith("int"):
+            value = int(float(text))
+            if float(text) != value:
+                raise ValueError
+            return value
+        if not kind.startswith("float"):
+            return text
+        value = float(text)
+    except (ValueError, OverflowError):
+        raise ValueError(f"{where}: {text!r} is not a valid {kind}") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{where}: {text!r} is not a finite number")
+    return value
+
+
+def parse_overrides(items: Iterable[str], base: RobotParams | None = None) -> RobotParams:
+    """Apply ``KEY=VALUE`` strings (``--robot`` on the command line) to ``base``
+    (:func:`apply_overrides`)."""
+    return apply_overrides(base or RobotParams(), items, "--robot")

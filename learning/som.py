@@ -22,9 +22,11 @@ from __future__ import annotations
 
 import copy as _copy
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
+
+from khepera.params import apply_overrides
 
 from .lattice import Lattice, winner
 from .online import M_RULES, m_preconditioner, update_M, update_w
@@ -178,44 +180,11 @@ class SOMParams:
 def parse_som_overrides(items, base: SOMParams | None = None) -> SOMParams:
     """Apply ``PARAM=VALUE`` strings (``--set`` on a command line) to ``base``.
 
-    Values parse by the field's type; ``none`` / ``null`` gives None where a field allows it
-    (e.g. ``sigma0=none`` for single-neuron update); booleans take true/false/1/0.
-    Raises ValueError with a one-line message naming the item.
+    Values parse by the field's type (:func:`khepera.params.apply_overrides`); ``none`` /
+    ``null`` gives None where a field allows it (e.g. ``sigma0=none`` for single-neuron update);
+    booleans take true/false/1/0. Raises ValueError with a one-line message naming the item.
     """
-    base = base or SOMParams()
-    kinds = {f.name: str(f.type) for f in fields(SOMParams)}
-    changes: dict[str, object] = {}
-    for item in items:
-        key, sep, text = str(item).partition("=")
-        key, text = key.strip(), text.strip()
-        if not sep or not key:
-            raise ValueError(f"--set {item!r}: expected PARAM=VALUE")
-        if key not in kinds:
-            raise ValueError(f"--set {item!r}: unknown SOM parameter {key!r} (known: "
-                             f"{', '.join(kinds)})")
-        kind = kinds[key]
-        try:
-            if text.lower() in ("none", "null") and "None" in kind:
-                value = None
-            elif kind.startswith("bool"):
-                if text.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError
-                value = text.lower() in ("true", "1")
-            elif kind.startswith("int"):
-                value = int(float(text))
-                if float(text) != value:
-                    raise ValueError
-            elif kind.startswith("float"):
-                value = float(text)
-            else:
-                value = text
-        except ValueError:
-            raise ValueError(f"--set {item!r}: {text!r} is not a valid {kind}") from None
-        changes[key] = value
-    try:
-        return replace(base, **changes)
-    except ValueError as exc:
-        raise ValueError(f"--set: {exc}") from None
+    return apply_overrides(base or SOMParams(), items, "--set", "PARAM", "SOM parameter")
 
 
 class ExtendedSOM:
