@@ -301,9 +301,7 @@ def _eval_command(case: Case, som: ExtendedSOM | None, command: Callable) -> Cal
     """The command evaluated: the map itself, or a frozen copy with ``case.eval_som``."""
     if som is None or not case.eval_som:
         return command
-    frozen = som.copy()
-    frozen.params = dataclasses.replace(som.params, **case.eval_som)
-    return frozen.command
+    return som.with_params(**case.eval_som).command
 
 
 def _add_point(record: dict, step: int, ev, counters: dict, t0: float) -> None:

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import copy as _copy
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
@@ -281,7 +281,7 @@ class ExtendedSOM:
             if p.angle_rule == "clip":
                 u1 = min(max(u1, lo), hi)
             elif not lo <= u1 <= hi:  # "turn": target angle beyond the span of the map
-                return self._turn(u0, u1, sigma)
+                return self._turn(u1, (lo, hi))
         s = self.winner((u0, u1))
         m00, m01, m10, m11 = self._local_M(s, sigma)
         c0, c1 = m00 * u0 + m01 * u1, m10 * u0 + m11 * u1  # eqs. 4, 13
@@ -307,16 +307,17 @@ class ExtendedSOM:
         hi = a[right[0]] if right.size else a[-1]
         return float(lo), float(hi)
 
-    def turn_gain(self) -> float:
+    def turn_gain(self, span: tuple[float, float] | None = None) -> float:
         """Units of wheel difference c_R - c_L per radian of turn, as the map has learned it.
 
         Ratio of sums over the neurons inside :meth:`angle_span` with |a_r| >= 0.05 rad:
         k = sum_r sgn(a_r) (c_R - c_L)_r / sum_r 2 |a_r|, where c_r = M_r w_r is the neuron's
         own command (clamped to the command range) and an arc whose chord is at angle a_r
         turns the robot by 2 a_r. 0 when no neuron qualifies or the map turns the wrong way.
+        ``span``: the result of :meth:`angle_span`, if the caller has it already.
         """
         p = self.params
-        lo, hi = self.angle_span()
+        lo, hi = span if span is not None else self.angle_span()
         a = self.w_[:, 1]
         use = (a >= lo) & (a <= hi) & (np.abs(a) >= 0.05)
         if not use.any():
@@ -325,9 +326,9 @@ class ExtendedSOM:
         k = float(np.sum(np.sign(a[use]) * (c[:, 1] - c[:, 0])) / np.sum(2.0 * np.abs(a[use])))
         return max(k, 0.0)
 
-    def _turn(self, d: float, a: float, sigma: float | None) -> np.ndarray:
+    def _turn(self, a: float, span: tuple[float, float]) -> np.ndarray:
         """Angle rule "turn": spin on the spot by ~a with the map's own turning gain."""
-        half = abs(0.5 * self.turn_gain() * a)
+        half = abs(0.5 * self.turn_gain(span) * a)
         half = math.copysign(max(half, 1.0), a)  # at least one unit, towards the target
         return np.array([-half, half])
 
@@ -375,6 +376,13 @@ class ExtendedSOM:
     def copy(self) -> ExtendedSOM:
         """Deep copy (e.g. a frozen map for evaluation)."""
         return _copy.deepcopy(self)
+
+    def with_params(self, **changes) -> ExtendedSOM:
+        """A copy whose SOMParams have ``changes`` (validated: one-line ValueError), e.g. the
+        deployment rules of a frozen map that is evaluated; this map is untouched."""
+        frozen = self.copy()
+        frozen.params = replace(self.params, **changes)
+        return frozen
 
     def __repr__(self) -> str:
         p = self.params

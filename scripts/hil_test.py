@@ -88,20 +88,15 @@ def read_points(spec: str) -> list[tuple[float, float]]:
 def load_controller(path: str):
     """The map (it learns with ``--learn``) and the controller of the one-step test: the map
     with the deployment rules its runner recorded (``eval_som``, e.g. case 6-fast's), if any."""
-    from dataclasses import replace
-
     from learning.controllers import SOMController
     from learning.model_io import load_model
 
     som = load_model(path)
     rules = som.file_attrs_.get("eval_som") or {}
-    deployed = som
-    if rules:
-        deployed = som.copy()
-        try:
-            deployed.params = replace(som.params, **rules)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(f"{path}: bad eval_som attribute {rules!r} ({exc})") from None
+    try:
+        deployed = som.with_params(**rules) if rules else som
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: bad eval_som attribute {rules!r} ({exc})") from None
     return som, SOMController(deployed)
 
 

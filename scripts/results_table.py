@@ -50,8 +50,10 @@ def collisions_row(label: str, res: dict, steps: list[int]) -> str:
         per_m.append(le["contact_steps"] / m)
         frac.append(le["contact_steps"] / n)
         cut.append(le["blocked_steps"] / n)
-    ev = [c["eval_contact_steps"][c["step"].index(s)] for r in res["runs"]
-          for c in [r["curve"]] for s in steps if s in c["step"]]
+    ev = []  # contact steps of each evaluation at the requested steps
+    for r in res["runs"]:
+        c = r["curve"]
+        ev += [c["eval_contact_steps"][c["step"].index(s)] for s in steps if s in c["step"]]
     per_m = np.array(per_m)
     return (f"| {label} | {100 * np.mean(frac):.2f} % | {100 * np.mean(cut):.2f} % | "
             f"{per_m.mean():.2f} ({per_m.min():.2f}-{per_m.max():.2f}) | "
