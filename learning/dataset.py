@@ -70,11 +70,30 @@ class DatasetError(ValueError):
 
 
 def _encode(value):
+    """An attribute value as HDF5 stores it. Strings (and JSON) become fixed-length UTF-8 byte
+    strings: they sit in the checksummed object header (or its checksummed dense storage), so a
+    damaged one is refused on reading; a variable-length string sits in the global heap, which
+    has no checksum, and a damaged one can hang HDF5's reader (files of earlier versions)."""
     if isinstance(value, dict | list | tuple):
-        return json.dumps(value, sort_keys=True)
-    if value is None:
-        return "null"
+        value = json.dumps(value, sort_keys=True)
+    elif value is None:
+        value = "null"
+    if isinstance(value, str):
+        return np.bytes_(value.encode("utf-8"))
     return value
+
+
+def _put(attrs, key: str, value) -> None:
+    """``attrs[key] = _encode(value)``; a string too long for the object header of a file in
+    HDF5's earliest format (over 64 KB, only in files of earlier versions) is written
+    variable-length instead, as those files always had it."""
+    encoded = _encode(value)
+    try:
+        attrs[key] = encoded
+    except (OSError, RuntimeError, ValueError):
+        if not isinstance(encoded, bytes) or len(encoded) < 60000:
+            raise
+        attrs[key] = encoded.decode("utf-8")
 
 
 def _decode(name: str, value):
@@ -185,7 +204,7 @@ class BabbleWriter:
                 self._f = h5py.File(self.path, "w", locking=False, libver=LIBVER)
             except OSError as exc:
                 raise DatasetError(f"{self.path}: cannot create ({_first(exc)})") from None
-            self._f.attrs["schema"] = SCHEMA
+            _put(self._f.attrs, "schema", SCHEMA)
             self._f.attrs["schema_version"] = SCHEMA_VERSION
             grp = self._f.create_group("samples")
             for name, (shape, kind) in COLUMNS.items():
@@ -194,7 +213,7 @@ class BabbleWriter:
                                    chunks=(self.block, *shape),
                                    fillvalue=np.nan if kind == "f" else 0)
             for name, units in UNITS.items():
-                grp[name].attrs["units"] = units
+                _put(grp[name].attrs, "units", units)
             self.n_start = 0
             segments = []
             new_attrs = attrs
@@ -209,11 +228,11 @@ class BabbleWriter:
         for key, value in new_attrs.items():
             if key in ("schema", "schema_version", "n_samples", "segments"):
                 continue
-            self._f.attrs[key] = _encode(value)
+            _put(self._f.attrs, key, value)
         if "created" not in self._f.attrs:
-            self._f.attrs["created"] = segment["created"]
-        # variable-length attributes are written here and in close() only, never per block
-        self._f.attrs["segments"] = _encode(self._segments)
+            _put(self._f.attrs, "created", segment["created"])
+        # the string attributes are written here and in close() only, never per block
+        _put(self._f.attrs, "segments", self._segments)
         self._f.attrs["n_samples"] = np.int64(self._n_file)
         self._f.flush()
         ahead = max(min(int(expected or 0), MAX_AHEAD), self.block)
@@ -350,7 +369,7 @@ class BabbleWriter:
                 for name in COLUMNS:
                     self._f["samples"][name].resize(self._n_file, axis=0)
                 self._segments[-1]["n"] = self._n_file - self.n_start
-                self._f.attrs["segments"] = _encode(self._segments)
+                _put(self._f.attrs, "segments", self._segments)
             self._f.close()
         finally:
             self._buf = {k: [] for k in COLUMNS}

@@ -59,13 +59,19 @@ class Tally:
     def __init__(self):
         self.rows: dict[str, list[int]] = {}
         self.failures: list[str] = []
+        # categories measured but not promised (files of earlier versions): their failures
+        # are listed as notes, not counted against the promise
+        self.unpromised: list[str] = []
+        self.notes: list[str] = []
 
-    def add(self, category: str, held: bool, what: str = "") -> None:
+    def add(self, category: str, held: bool, what: str = "", promised: bool = True) -> None:
         row = self.rows.setdefault(category, [0, 0])
         row[0] += 1
         row[1] += bool(held)
+        if not promised and category not in self.unpromised:
+            self.unpromised.append(category)
         if not held:
-            self.failures.append(f"{category}: {what}")
+            (self.failures if promised else self.notes).append(f"{category}: {what}")
 
 
 def _one_line(exc: BaseException) -> bool:
@@ -274,32 +280,49 @@ def dataset_files(t: Tally, rng: random.Random, n: int, tmp: Path) -> None:
         t.add(cat, *_isolated(check, what))
 
 
+# the layouts of earlier versions: (category, HDF5 format bounds); both wrote the string
+# attributes variable-length, in the global heap, which has no checksum
+OLD_DATASET_LAYOUTS = (
+    ("dataset files of earlier versions: earliest HDF5 format, vlen strings (before round 3)",
+     ("earliest", "latest")),
+    ("dataset files of earlier versions: HDF5 1.8 format, vlen strings (round 3)",
+     ("v108", "v108")),
+)
+
+
 def old_dataset_files(t: Tally, rng: random.Random, n: int, tmp: Path) -> None:
-    """Datasets in the earliest HDF5 format (written before this round): damage read back."""
+    """Datasets as earlier versions wrote them (OLD_DATASET_LAYOUTS): damage read back.
+    Measured, not promised (docs/RELIABILITY.md, "Not promised")."""
     import learning.dataset as ds
 
-    path = tmp / "old-data.h5"
-    saved, ds.LIBVER = ds.LIBVER, ("earliest", "latest")
-    try:
-        _write(path, 40)
-    finally:
-        ds.LIBVER = saved
-    raw = path.read_bytes()
+    def old_encode(value):  # variable-length strings, as written before
+        return value.decode() if isinstance(value := encode(value), bytes) else value
+
     bad = tmp / "damaged-old.h5"
-    for _ in range(n):
-        data, what = _damage(raw, rng)
-        bad.write_bytes(data)
+    for category, libver in OLD_DATASET_LAYOUTS:
+        path = tmp / "old-data.h5"
+        path.unlink(missing_ok=True)
+        saved, ds.LIBVER = ds.LIBVER, libver
+        encode, ds._encode = ds._encode, old_encode
+        try:
+            _write(path, 40)
+        finally:
+            ds.LIBVER, ds._encode = saved, encode
+        raw = path.read_bytes()
+        for _ in range(n):
+            data, what = _damage(raw, rng)
+            bad.write_bytes(data)
 
-        def check(what=what):
-            try:
-                d = read_dataset(bad)
-                return bool(np.isfinite(d.v).all()), what
-            except DatasetError as exc:
-                return _one_line(exc), what
-            except Exception as exc:  # noqa: BLE001
-                return False, f"{what}: {type(exc).__name__}: {exc}"
+            def check(what=what):
+                try:
+                    d = read_dataset(bad)
+                    return bool(np.isfinite(d.v).all()), what
+                except DatasetError as exc:
+                    return _one_line(exc), what
+                except Exception as exc:  # noqa: BLE001
+                    return False, f"{what}: {type(exc).__name__}: {exc}"
 
-        t.add("dataset files: earliest format (earlier versions)", *_isolated(check, what))
+            t.add(category, *_isolated(check, what), promised=False)
 
 
 def _script(name: str):
@@ -542,18 +565,24 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps({"seed": args.seed, "n": args.n, "full_disk_tried": disk,
                           "rows": {k: {"tried": v[0], "held": v[1]} for k, v in t.rows.items()},
-                          "failures": t.failures}, indent=1))
+                          "failures": t.failures, "not_promised": t.unpromised,
+                          "not_promised_failures": t.notes}, indent=1))
     else:
         width = max(len(k) for k in t.rows)
         print(f"{'category':<{width}}  {'tried':>6}  {'held':>6}")
-        for k, (tried, held) in t.rows.items():
+        promised = {k: v for k, v in t.rows.items() if k not in t.unpromised}
+        for k, (tried, held) in promised.items():
             print(f"{k:<{width}}  {tried:>6}  {held:>6}")
-        total = sum(v[0] for v in t.rows.values()), sum(v[1] for v in t.rows.values())
+        total = sum(v[0] for v in promised.values()), sum(v[1] for v in promised.values())
         print(f"{'total':<{width}}  {total[0]:>6}  {total[1]:>6}")
+        for k in t.unpromised:
+            print(f"{k:<{width}}  {t.rows[k][0]:>6}  {t.rows[k][1]:>6}  (not promised)")
         if not disk:
             print("full disk: not tried (no tmpfs could be mounted)")
         for line in t.failures[:20]:
             print("did not hold:", line)
+        for line in t.notes[:20]:
+            print("did not hold (not promised):", line)
     return 0 if not t.failures else 1
 
 

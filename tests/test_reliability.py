@@ -301,6 +301,30 @@ def test_datasets_are_written_with_checksummed_headers(tmp_path):
     assert path.read_bytes()[:9] == b"\x89HDF\r\n\x1a\n\x02"
 
 
+
+def test_string_attributes_are_fixed_length_and_their_damage_is_refused(tmp_path):
+    # a variable-length string sits in HDF5's global heap, which has no checksum: a flipped bit
+    # there made the reader hang (issue 11). Fixed-length strings sit in the checksummed
+    # object header: a flip anywhere in the robot's JSON is refused in one line.
+    path = tmp_path / "d.h5"
+    _write(path, 3)
+    with h5py.File(path, "r") as f:
+        for name in ("schema", "robot", "noise", "world", "physics", "segments", "created"):
+            assert not f.attrs.get_id(name).get_type().is_variable_str(), name
+        assert not f["samples"]["v"].attrs.get_id("units").get_type().is_variable_str()
+    raw = path.read_bytes()
+    text = json.dumps(RobotParams().to_dict(), sort_keys=True).encode()
+    start = raw.find(text)
+    assert start > 0
+    bad = tmp_path / "bad.h5"
+    for pos in range(start, start + len(text), max(1, len(text) // 40)):
+        data = bytearray(raw)
+        data[pos] ^= 1 << (pos % 8)
+        bad.write_bytes(bytes(data))
+        with pytest.raises(DatasetError) as err:
+            read_dataset(bad)
+        _one_line(err.value)
+
 def test_empty_dataset_reads_and_appends(tmp_path):
     path = tmp_path / "z.h5"
     _write(path, 0)
