@@ -19,8 +19,14 @@ def round_speed(c: float, cmin: int, cmax: int) -> int:
     return int(min(max(math.floor(c + 0.5), cmin), cmax))
 
 
+_TWO_PI = 2 * math.pi
+
+
 def wrap_angle(a):
     """Wrap an angle (or array of angles) [rad] to (-pi, pi]."""
+    if isinstance(a, float | int):  # one angle: Python's float % is np.mod's rule, bit for bit
+        w = (float(a) + math.pi) % _TWO_PI - math.pi
+        return math.pi if w == -math.pi else w
     w = np.mod(np.asarray(a, dtype=float) + np.pi, 2 * np.pi) - np.pi
     w = np.where(w == -np.pi, np.pi, w)
     return float(w) if np.ndim(w) == 0 else w
