@@ -43,6 +43,18 @@ def test_wrap_angle_range():
     assert a == pytest.approx([0.0, 0.0, math.pi])
 
 
+
+def test_wrap_angle_of_one_angle_is_the_array_rule_bit_for_bit():
+    rng = np.random.default_rng(0)
+    edges = [k * math.pi + e for k in range(-6, 7) for e in (0.0, 1e-16, -1e-16, 4e-16)]
+    values = [*rng.normal(0, 5, 2000), *rng.uniform(-1e6, 1e6, 200), *edges, 0.0, -0.0,
+              math.inf, -math.inf, math.nan]
+    with np.errstate(invalid="ignore"):
+        arr = wrap_angle(np.array(values))
+    one = np.array([wrap_angle(v) for v in values])
+    assert arr.tobytes() == one.tobytes()
+    assert isinstance(wrap_angle(1), float) and isinstance(wrap_angle(np.float64(1.0)), float)
+
 def test_target_vector_and_displacement():
     u = target_vector((0.0, 0.0, math.pi / 2), (-1.0, 0.0))
     assert u == pytest.approx([1.0, math.pi / 2])  # to the robot's left
