@@ -598,3 +598,19 @@ def test_sigterm_stops_reproduce_like_ctrl_c_and_leaves_no_process(tmp_path):
         time.sleep(0.1)
     assert not any(_alive(p) for p in workers), "workers left running"
     assert not list((out / "runs").glob("*.tmp"))
+
+
+def test_a_long_string_attribute_in_an_earliest_format_file_falls_back_to_variable_length(
+        tmp_path):
+    # files of earlier versions (earliest format) cannot hold a fixed-length attribute over
+    # 64 KB in their object header; appending many segments to one must still work
+    from learning.dataset import _decode, _put
+
+    segments = [{"start": k, "n": 1, "note": "x" * 300} for k in range(250)]
+    with h5py.File(tmp_path / "old.h5", "w") as f:  # earliest format
+        _put(f.attrs, "segments", segments[:1])
+        assert not f.attrs.get_id("segments").get_type().is_variable_str()
+        _put(f.attrs, "segments", segments)
+        assert f.attrs.get_id("segments").get_type().is_variable_str()
+    with h5py.File(tmp_path / "old.h5", "r") as f:
+        assert _decode("segments", f.attrs["segments"]) == segments
