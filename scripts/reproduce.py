@@ -37,6 +37,7 @@ import argparse
 import copy
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -49,7 +50,54 @@ from learning.plots import plot_curves, plot_lattice, plot_trajectory
 from learning.presets import CASES
 
 
+class _Job(NamedTuple):
+    """What main runs, all checked before anything is written: the cases (5.7 apart), their
+    output directories and plans, and where run 0's animation goes (None: no animation)."""
+
+    cases: list
+    outs: list[Path]
+    plans: list
+    root: Path
+    many: bool
+    with57: bool
+    anim_path: Path | None
+
+
 def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.case == "5.7" and args.cases is None:
+        return _run_57(args)
+    args57 = copy.copy(args)  # 5.7 within all / --cases keeps its own defaults
+    args.steps = 100000 if args.steps is None else args.steps
+    args.backend = args.backend or "kinematic"
+    if args.list:
+        _print_cases()
+        return 0
+    try:
+        job = _plan_job(args)
+        all_results, interrupted = run_plans(
+            job.plans, args.engine, args.jobs, args.address,
+            progress_bar=not args.no_progress and sys.stderr.isatty(), resume=not args.fresh,
+            on_case=_summary_line if job.many else None)
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    _write_figures(job, all_results)
+    rc = 0
+    if interrupted:
+        print("interrupted: results hold the runs' curves up to their last evaluation")
+        by = {r.get("interrupted_by") for r in all_results}
+        return 143 if "SIGTERM" in by else 130
+    if job.with57:
+        rc = _run_57_within(job.root, args57, args.fresh)
+    if job.many:
+        _write_page(job, args.report, argv)
+    else:
+        print(f"wrote {job.outs[0] / 'results.json'}, {job.outs[0] / 'curves.png'}")
+    return rc
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("case", nargs="?", help="case name (see --list), or all")
     ap.add_argument("--cases", default=None, help="comma-separated case names (OUT/CASE each)")
@@ -84,7 +132,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="animated GIF (or .mp4) of run 0 learning (default "
                          "OUT/learning_run0.gif)")
     ap.add_argument("--animate-frames", type=int, default=60)
-    g57 = ap.add_argument_group("case 5.7 (Fig. 40 through the emulator)")
+    _add_57_options(ap.add_argument_group("case 5.7 (Fig. 40 through the emulator)"))
+    return ap
+
+
+def _add_57_options(g57) -> None:
     g57.add_argument("--model", action="append", default=[], metavar="NAME=MODEL.h5",
                      help="test this map instead of training (repeatable)")
     g57.add_argument("--seeds", default="0-4", help="emulator seeds, A-B or A,B,C")
@@ -95,104 +147,115 @@ def main(argv: list[str] | None = None) -> int:
     g57.add_argument("--feedback", type=int, default=1, metavar="N", help="steps per target")
     g57.add_argument("--speedup", type=float, default=2.0,
                      help="emulator speed-up (2; higher is faster but noisier on a busy host)")
-    args = ap.parse_args(argv)
-    if args.case == "5.7" and args.cases is None:
-        return _run_57(args)
-    args57 = copy.copy(args)  # 5.7 within all / --cases keeps its own defaults
-    args.steps = 100000 if args.steps is None else args.steps
-    args.backend = args.backend or "kinematic"
 
-    if args.list:
-        width = max(len(n) for n in CASES)
-        for name, case in CASES.items():
-            print(f"{name:<{width}}  {case.description}")
-        print(f"{'5.7':<{width}}  the real robot's one-step test (Fig. 40) through the "
-              "emulator, with the floor")
-        return 0
+
+def _print_cases() -> None:
+    width = max(len(n) for n in CASES)
+    for name, case in CASES.items():
+        print(f"{name:<{width}}  {case.description}")
+    print(f"{'5.7':<{width}}  the real robot's one-step test (Fig. 40) through the "
+          "emulator, with the floor")
+
+
+def _plan_job(args) -> _Job:
+    """Check every argument, in the order of their one-line ValueErrors, and plan the runs;
+    nothing is written."""
+    names = _case_names(args)
+    with57 = "5.7" in names
+    names = [n for n in names if n != "5.7"]
+    _check_sizes(args)
+    robot = parse_overrides(args.robot)
+    cases = [apply_settings(CASES[n], args.set) for n in names]
+    for case in cases:
+        check_speeds(case, robot)
+    make_engine(args.engine, args.jobs, args.address)  # checked before anything is written
+    snaps = _snapshot_steps(args)
+    many = args.case == "all" or args.cases is not None
+    root = args.out or Path("runs")
+    outs = [root / n for n in names] if many else [args.out or Path("runs") / args.case]
+    animate_every, anim_path = _animation(args, cases, outs, many)
+    plans = [plan_case(case, args.runs, args.steps, args.eval_every, args.seed,
+                       args.backend, robot, out, snaps, animate_every)
+             for case, out in zip(cases, outs, strict=True)]
+    return _Job(cases, outs, plans, root, many, with57, anim_path)
+
+
+def _check_sizes(args) -> None:
+    for name, limit in (("runs", "runs"), ("steps", "steps"), ("eval_every", "steps")):
+        check_int(getattr(args, name), f"--{name.replace('_', '-')}", 1,
+                  int(LIMITS[limit]))
+    check_seed(args.seed)
+    if args.jobs is not None:
+        check_int(args.jobs, "--jobs", 1, int(LIMITS["jobs"]))
+
+
+def _snapshot_steps(args) -> tuple[int, ...]:
+    """The steps at which the lattice is drawn: --snapshots, or 0, 1/10, 1/4, 1/2, 1 of
+    --steps."""
+    if not args.snapshots:
+        return tuple(sorted({0, args.steps // 10, args.steps // 4, args.steps // 2,
+                             args.steps}))
     try:
-        names = _case_names(args)
-        with57 = "5.7" in names
-        names = [n for n in names if n != "5.7"]
-        for name, limit in (("runs", "runs"), ("steps", "steps"), ("eval_every", "steps")):
-            check_int(getattr(args, name), f"--{name.replace('_', '-')}", 1,
-                      int(LIMITS[limit]))
-        check_seed(args.seed)
-        if args.jobs is not None:
-            check_int(args.jobs, "--jobs", 1, int(LIMITS["jobs"]))
-        robot = parse_overrides(args.robot)
-        cases = [apply_settings(CASES[n], args.set) for n in names]
-        for case in cases:
-            check_speeds(case, robot)
-        make_engine(args.engine, args.jobs, args.address)  # checked before anything is written
-        if args.snapshots:
-            try:
-                snaps = tuple(int(s) for s in args.snapshots.split(","))
-            except ValueError:
-                raise ValueError(f"--snapshots {args.snapshots!r}: expected comma-separated "
-                                 "steps, e.g. 0,1000,5000") from None
-            for step in snaps:
-                check_int(step, "--snapshots step", 0, args.steps)
-        else:
-            snaps = tuple(sorted({0, args.steps // 10, args.steps // 4, args.steps // 2,
-                                  args.steps}))
-        many = args.case == "all" or args.cases is not None
-        root = args.out or Path("runs")
-        outs = [root / n for n in names] if many else [args.out or Path("runs") / args.case]
-        animate_every, anim_path = 0, None
-        if args.animate is not None:
-            if many:
-                raise ValueError("--animate takes one CASE, not all / --cases")
-            check_int(args.animate_frames, "--animate-frames", 2, 1000)
-            if cases[0].controller != "som":
-                raise ValueError(f"--animate: case {cases[0].name!r} has no map that learns")
-            anim_path = Path(args.animate) if args.animate else outs[0] / "learning_run0.gif"
-            if anim_path.suffix.lower() not in (".gif", ".mp4"):
-                raise ValueError(f"--animate {anim_path}: the name must end in .gif or .mp4")
-            animate_every = frame_interval(args.steps, args.animate_frames)
-        plans = [plan_case(case, args.runs, args.steps, args.eval_every, args.seed,
-                           args.backend, robot, out, snaps, animate_every)
-                 for case, out in zip(cases, outs, strict=True)]
-        all_results, interrupted = run_plans(
-            plans, args.engine, args.jobs, args.address,
-            progress_bar=not args.no_progress and sys.stderr.isatty(), resume=not args.fresh,
-            on_case=_summary_line if many else None)
-    except (ValueError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    if not many:
-        _print_results(cases[0], all_results[0])
-    for case, out, results in zip(cases, outs, all_results, strict=True):
-        _figures(case, results, out)
-    rec = outs[0] / "runs" / "run_0_animation.npz" if anim_path is not None else None
-    if rec is not None and rec.exists():
-        p = cases[0].som_params()
-        write_animation(np.load(rec), p.X, p.Y, cases[0].world, anim_path,
-                        title=f"case {cases[0].name}, run 0 learning")
-        print(f"wrote {anim_path}")
-    rc = 0
-    if interrupted:
-        print("interrupted: results hold the runs' curves up to their last evaluation")
-        by = {r.get("interrupted_by") for r in all_results}
-        return 143 if "SIGTERM" in by else 130
-    if with57:
-        out57 = root / "5.7"
-        if (out57 / "results.json").exists() and not args.fresh:
-            print(f"case 5.7: {out57 / 'results.json'} exists (--fresh to rerun)")
-        else:
-            args57.out = out57
-            rc = _run_57(args57)
-    if many:
-        from report import write_report
+        snaps = tuple(int(s) for s in args.snapshots.split(","))
+    except ValueError:
+        raise ValueError(f"--snapshots {args.snapshots!r}: expected comma-separated "
+                         "steps, e.g. 0,1000,5000") from None
+    for step in snaps:
+        check_int(step, "--snapshots step", 0, args.steps)
+    return snaps
 
-        page = args.report or root / "RESULTS.md"
-        dirs = outs + ([root / "5.7"] if with57 and (root / "5.7" / "results.json").exists()
+
+def _animation(args, cases: list, outs: list[Path], many: bool) -> tuple[int, Path | None]:
+    """--animate: (steps between frames, the file), or (0, None) without it."""
+    if args.animate is None:
+        return 0, None
+    if many:
+        raise ValueError("--animate takes one CASE, not all / --cases")
+    check_int(args.animate_frames, "--animate-frames", 2, 1000)
+    if cases[0].controller != "som":
+        raise ValueError(f"--animate: case {cases[0].name!r} has no map that learns")
+    anim_path = Path(args.animate) if args.animate else outs[0] / "learning_run0.gif"
+    if anim_path.suffix.lower() not in (".gif", ".mp4"):
+        raise ValueError(f"--animate {anim_path}: the name must end in .gif or .mp4")
+    return frame_interval(args.steps, args.animate_frames), anim_path
+
+
+def _write_figures(job: _Job, all_results: list[dict]) -> None:
+    """The table of one case, every case's figures and run 0's animation."""
+    if not job.many:
+        _print_results(job.cases[0], all_results[0])
+    for case, out, results in zip(job.cases, job.outs, all_results, strict=True):
+        _figures(case, results, out)
+    rec = job.outs[0] / "runs" / "run_0_animation.npz" if job.anim_path is not None else None
+    if rec is not None and rec.exists():
+        case = job.cases[0]
+        p = case.som_params()
+        write_animation(np.load(rec), p.X, p.Y, case.world, job.anim_path,
+                        title=f"case {case.name}, run 0 learning")
+        print(f"wrote {job.anim_path}")
+
+
+def _run_57_within(root: Path, args57, fresh: bool) -> int:
+    """Case 5.7 of all / --cases into ROOT/5.7, unless its results.json exists."""
+    out57 = root / "5.7"
+    if (out57 / "results.json").exists() and not fresh:
+        print(f"case 5.7: {out57 / 'results.json'} exists (--fresh to rerun)")
+        return 0
+    args57.out = out57
+    return _run_57(args57)
+
+
+def _write_page(job: _Job, report: Path | None, argv: list[str] | None) -> None:
+    """all / --cases: the results page of scripts/report.py over every case's directory."""
+    from report import write_report
+
+    root = job.root
+    page = report or root / "RESULTS.md"
+    dirs = job.outs + ([root / "5.7"] if job.with57 and (root / "5.7" / "results.json").exists()
                        else [])
-        write_report(dirs, page, title="Results of `reproduce.py "
-                     + " ".join(sys.argv[1:] if argv is None else argv) + "`")
-        print(f"wrote {page}")
-    else:
-        print(f"wrote {outs[0] / 'results.json'}, {outs[0] / 'curves.png'}")
-    return rc
+    write_report(dirs, page, title="Results of `reproduce.py "
+                 + " ".join(sys.argv[1:] if argv is None else argv) + "`")
+    print(f"wrote {page}")
 
 
 def _run_57(args) -> int:
