@@ -209,97 +209,113 @@ def parse_world(data: dict, source: str = "<world>", name: str = "world") -> Wor
     rd = _Reader(source)
     rd.check_keys(data, "", {"name", "description", "mover_period", "bounds", "robot",
                              "obstacles", "movers", "lamps"})
-    wname = data.get("name", name)
-    if not isinstance(wname, str) or not wname:
-        raise rd.error("name", f"{wname!r} must be a non-empty string")
-    desc = data.get("description", "")
-    if not isinstance(desc, str):
-        raise rd.error("description", f"{desc!r} must be a string")
+    wname, desc = _name(rd, data, name), _description(rd, data)
     period = rd.number(data, "mover_period", "", default=0.256, positive=True)
-
-    bounds = None
-    if "bounds" in data:
-        b = data["bounds"]
-        rd.check_keys(b, "bounds", {"size", "center", "wall_height", "wall_thickness"}, {"size"})
-        size = rd.vector(b, "size", "bounds", 2)
-        if min(size) <= 2 * ROBOT_RADIUS:
-            raise rd.error("bounds.size", f"{list(size)!r} must exceed the robot's diameter")
-        bounds = Bounds(size=size, center=rd.vector(b, "center", "bounds", 2, (0.0, 0.0)),
-                        wall_height=rd.number(b, "wall_height", "bounds", 0.06, positive=True),
-                        wall_thickness=rd.number(b, "wall_thickness", "bounds", 0.02,
-                                                 positive=True))
-
+    bounds = _bounds(rd, data["bounds"]) if "bounds" in data else None
     start = (0.0, 0.0, 0.0)
     if "robot" in data:
         rd.check_keys(data["robot"], "robot", {"start"}, {"start"})
         start = _pose(rd.vector(data["robot"], "start", "robot", 3))
-
-    obstacles = []
-    obs_list = data.get("obstacles", [])
-    if not isinstance(obs_list, list):
-        raise rd.error("obstacles", "must be an array of tables ([[obstacles]])")
-    for i, ob in enumerate(obs_list):
-        where = f"obstacles[{i}]"
-        rd.check_keys(ob, where, {"kind", "position", "radius", "height", "size", "yaw"},
-                      {"kind", "position"})
-        kind = ob["kind"]
-        pos = rd.vector(ob, "position", where, 2)
-        if kind == "cylinder":
-            rd.check_keys(ob, where, {"kind", "position", "radius", "height"}, {"radius"})
-            obstacles.append(Obstacle("cylinder", pos,
-                                      radius=rd.number(ob, "radius", where, positive=True),
-                                      height=rd.number(ob, "height", where, 0.08, positive=True)))
-        elif kind == "sphere":
-            rd.check_keys(ob, where, {"kind", "position", "radius"}, {"radius"})
-            obstacles.append(Obstacle("sphere", pos,
-                                      radius=rd.number(ob, "radius", where, positive=True)))
-        elif kind == "box":
-            rd.check_keys(ob, where, {"kind", "position", "size", "yaw"}, {"size"})
-            size = rd.vector(ob, "size", where, 3)
-            if min(size) <= 0:
-                raise rd.error(f"{where}.size", f"{list(size)!r} must be positive")
-            obstacles.append(Obstacle("box", pos, size=size,
-                                      yaw=math.radians(rd.number(ob, "yaw", where, 0.0))))
-        else:
-            raise rd.error(f"{where}.kind", f"{kind!r} must be one of cylinder, sphere, box")
-
-    movers = []
-    mv_list = data.get("movers", [])
-    if not isinstance(mv_list, list):
-        raise rd.error("movers", "must be an array of tables ([[movers]])")
-    for i, mv in enumerate(mv_list):
-        where = f"movers[{i}]"
-        rd.check_keys(mv, where, {"start", "speed"}, {"start"})
-        speed = mv.get("speed", 5)
-        if isinstance(speed, bool) or not isinstance(speed, int) or abs(speed) > 127:
-            raise rd.error(f"{where}.speed", f"{speed!r} must be an integer in -127..127")
-        movers.append(MoverSpec(_pose(rd.vector(mv, "start", where, 3)), speed))
-
-    lamps = []
-    lp_list = data.get("lamps", [])
-    if not isinstance(lp_list, list):
-        raise rd.error("lamps", "must be an array of tables ([[lamps]])")
-    for i, lp in enumerate(lp_list):
-        where = f"lamps[{i}]"
-        rd.check_keys(lp, where, {"position", "intensity"}, {"position"})
-        lamps.append(Lamp(rd.vector(lp, "position", where, 3),
-                          rd.number(lp, "intensity", where, 300.0, nonneg=True)))
-
+    obstacles = tuple(_obstacle(rd, ob, f"obstacles[{i}]")
+                      for i, ob in enumerate(_tables(rd, data, "obstacles")))
+    movers = tuple(_mover(rd, mv, f"movers[{i}]")
+                   for i, mv in enumerate(_tables(rd, data, "movers")))
+    lamps = tuple(_lamp(rd, lp, f"lamps[{i}]") for i, lp in enumerate(_tables(rd, data, "lamps")))
     world = World(name=wname, source=source, robot_start=start, bounds=bounds,
-                  obstacles=tuple(obstacles), movers=tuple(movers), lamps=tuple(lamps),
+                  obstacles=obstacles, movers=movers, lamps=lamps,
                   mover_period=period, description=desc)
-    # obstacles stand inside the walls (one outside could never be met, and would break
-    # free_point's bookkeeping of the free area)
-    if bounds is not None:
-        xmin, xmax, ymin, ymax = bounds.limits
-        for i, ob in enumerate(obstacles):
-            x, y = ob.position
-            if not (xmin < x < xmax and ymin < y < ymax):
-                raise rd.error(f"obstacles[{i}].position",
-                               f"({x}, {y}) is outside the walls ({xmin}..{xmax}, {ymin}..{ymax})")
-    # every robot must start clear of walls and obstacles, and of the other robots
-    starts = [("robot.start", start)] + [(f"movers[{i}].start", m.start)
-                                          for i, m in enumerate(movers)]
+    _check_inside_walls(rd, world)
+    _check_starts(rd, world)
+    return world
+
+
+def _name(rd: _Reader, data: dict, default: str) -> str:
+    wname = data.get("name", default)
+    if not isinstance(wname, str) or not wname:
+        raise rd.error("name", f"{wname!r} must be a non-empty string")
+    return wname
+
+
+def _description(rd: _Reader, data: dict) -> str:
+    desc = data.get("description", "")
+    if not isinstance(desc, str):
+        raise rd.error("description", f"{desc!r} must be a string")
+    return desc
+
+
+def _bounds(rd: _Reader, b: dict) -> Bounds:
+    """The [bounds] table: the walled rectangle, wider than the robot."""
+    rd.check_keys(b, "bounds", {"size", "center", "wall_height", "wall_thickness"}, {"size"})
+    size = rd.vector(b, "size", "bounds", 2)
+    if min(size) <= 2 * ROBOT_RADIUS:
+        raise rd.error("bounds.size", f"{list(size)!r} must exceed the robot's diameter")
+    return Bounds(size=size, center=rd.vector(b, "center", "bounds", 2, (0.0, 0.0)),
+                  wall_height=rd.number(b, "wall_height", "bounds", 0.06, positive=True),
+                  wall_thickness=rd.number(b, "wall_thickness", "bounds", 0.02, positive=True))
+
+
+def _tables(rd: _Reader, data: dict, key: str) -> list:
+    """The array of tables [[key]] (empty if absent)."""
+    items = data.get(key, [])
+    if not isinstance(items, list):
+        raise rd.error(key, f"must be an array of tables ([[{key}]])")
+    return items
+
+
+def _obstacle(rd: _Reader, ob: dict, where: str) -> Obstacle:
+    """One [[obstacles]] table: a cylinder, a sphere or a box (yaw in degrees -> rad)."""
+    rd.check_keys(ob, where, {"kind", "position", "radius", "height", "size", "yaw"},
+                  {"kind", "position"})
+    kind = ob["kind"]
+    pos = rd.vector(ob, "position", where, 2)
+    if kind == "cylinder":
+        rd.check_keys(ob, where, {"kind", "position", "radius", "height"}, {"radius"})
+        return Obstacle("cylinder", pos, radius=rd.number(ob, "radius", where, positive=True),
+                        height=rd.number(ob, "height", where, 0.08, positive=True))
+    if kind == "sphere":
+        rd.check_keys(ob, where, {"kind", "position", "radius"}, {"radius"})
+        return Obstacle("sphere", pos, radius=rd.number(ob, "radius", where, positive=True))
+    if kind == "box":
+        rd.check_keys(ob, where, {"kind", "position", "size", "yaw"}, {"size"})
+        size = rd.vector(ob, "size", where, 3)
+        if min(size) <= 0:
+            raise rd.error(f"{where}.size", f"{list(size)!r} must be positive")
+        return Obstacle("box", pos, size=size, yaw=math.radians(rd.number(ob, "yaw", where, 0.0)))
+    raise rd.error(f"{where}.kind", f"{kind!r} must be one of cylinder, sphere, box")
+
+
+def _mover(rd: _Reader, mv: dict, where: str) -> MoverSpec:
+    """One [[movers]] table: start pose and forward speed (an integer in -127..127)."""
+    rd.check_keys(mv, where, {"start", "speed"}, {"start"})
+    speed = mv.get("speed", 5)
+    if isinstance(speed, bool) or not isinstance(speed, int) or abs(speed) > 127:
+        raise rd.error(f"{where}.speed", f"{speed!r} must be an integer in -127..127")
+    return MoverSpec(_pose(rd.vector(mv, "start", where, 3)), speed)
+
+
+def _lamp(rd: _Reader, lp: dict, where: str) -> Lamp:
+    rd.check_keys(lp, where, {"position", "intensity"}, {"position"})
+    return Lamp(rd.vector(lp, "position", where, 3),
+                rd.number(lp, "intensity", where, 300.0, nonneg=True))
+
+
+def _check_inside_walls(rd: _Reader, world: World) -> None:
+    """Obstacles stand inside the walls (one outside could never be met, and would break
+    free_point's bookkeeping of the free area)."""
+    if world.bounds is None:
+        return
+    xmin, xmax, ymin, ymax = world.bounds.limits
+    for i, ob in enumerate(world.obstacles):
+        x, y = ob.position
+        if not (xmin < x < xmax and ymin < y < ymax):
+            raise rd.error(f"obstacles[{i}].position",
+                           f"({x}, {y}) is outside the walls ({xmin}..{xmax}, {ymin}..{ymax})")
+
+
+def _check_starts(rd: _Reader, world: World) -> None:
+    """Every robot starts clear of walls and obstacles, and of the other robots."""
+    starts = [("robot.start", world.robot_start)] + [(f"movers[{i}].start", m.start)
+                                                      for i, m in enumerate(world.movers)]
     for key, (x, y, _) in starts:
         if world.clearance(x, y) < ROBOT_RADIUS:
             raise rd.error(key, f"({x}, {y}) overlaps a wall or an obstacle")
@@ -308,7 +324,6 @@ def parse_world(data: dict, source: str = "<world>", name: str = "world") -> Wor
             (ki, pi), (_, pj) = starts[i], starts[j]
             if math.hypot(pi[0] - pj[0], pi[1] - pj[1]) < 2 * ROBOT_RADIUS:
                 raise rd.error(ki, f"({pi[0]}, {pi[1]}) overlaps another robot")
-    return world
 
 
 def load_world(world: str | Path) -> World:
