@@ -295,86 +295,125 @@ def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> di
     """One run of a case: returns (and writes, if ``cfg.out``) its curve and counters."""
     from khepera.sim import Simulation  # import here: workers build their own world
 
-    case = cfg.case
     run_seed = int(np.random.SeedSequence([cfg.seed, cfg.run]).generate_state(1)[0])
     rng = np.random.default_rng(run_seed)
     params = RobotParams(**cfg.robot)
     t0 = time.perf_counter()
-    record: dict = {"run": cfg.run, "seed": run_seed, "curve": {
-        "step": [], "mpe_m": [], "msd_steps_per_m": [], "capped": [], "eval_contact_steps": []},
-        "learning": {}}
-    out = Path(cfg.out) if cfg.out else None
-    with Simulation(world=case.world, physics=cfg.physics, params=params, seed=run_seed) as sim:
-        robot, sensors = sim.robot, sim.sensors
-        start_pose = tuple(robot.pose)
-        targets = eval_targets(case, sim)
-        fuse = Fusion(**case.fusion) if case.fusion is not None else None
-        # learner: the map (or case 5.6's batch learner around it); None: nothing learns
-        learner = None
-        if case.controller == "apriori":
-            policy = AprioriController(dt=case.t, cmin=case.som.get("cmin", -20),
-                                       cmax=case.som.get("cmax", 20)).command
-        else:
-            learner = ExtendedSOM(case.som_params(t_max=None), seed=run_seed)
-            if case.pretrain:
-                learner = _pretrain(case, learner, sim, rng)
-            if case.batch_every:
-                learner = BatchEvery(learner, case.batch_every,
-                                     lambda m, V, C: _batch_update(case, m, V, C))
-            policy = learner.command
+    with Simulation(world=cfg.case.world, physics=cfg.physics, params=params,
+                    seed=run_seed) as sim:
+        run = _Run(cfg, sim, rng, run_seed, t0)
+        steps = run.learn(progress)
+        run.finish(steps)
+    return run.record
 
-        def current_map() -> ExtendedSOM | None:
-            return learner.som if isinstance(learner, BatchEvery) else learner
 
-        snapshots: dict[int, np.ndarray] = {}
-        counters = {"targets_reached": 0, "targets_capped": 0, "zero_command_targets": 0,
-                    "contact_steps": 0, "blocked_steps": 0, "travelled_m": 0.0}
+def _policy_and_learner(case: Case, sim, rng, run_seed: int):
+    """(policy, learner): the a-priori controller with no learner, or the map (pretrained in
+    cases 5.4, 5.5; inside case 5.6's batch learner) as both."""
+    if case.controller == "apriori":
+        policy = AprioriController(dt=case.t, cmin=case.som.get("cmin", -20),
+                                   cmax=case.som.get("cmax", 20)).command
+        return policy, None
+    learner = ExtendedSOM(case.som_params(t_max=None), seed=run_seed)
+    if case.pretrain:
+        learner = _pretrain(case, learner, sim, rng)
+    if case.batch_every:
+        learner = BatchEvery(learner, case.batch_every,
+                             lambda m, V, C: _batch_update(case, m, V, C))
+    return learner.command, learner
 
-        def next_target():
-            target = _learning_target(case, sim, rng, robot.pose[:2])
-            return target, step_cap(_dist(robot.pose, target), case.cap_base, case.cap_per_m)
 
-        session = HomingSession(robot, sensors, policy, case.t, next_target, fuse=fuse,
-                                truth=robot, learn=learner.learn if learner else None)
-        step = 0
-        anim = Recorder(cfg.animate_every) if cfg.animate_every and learner else None
+class _Run:
+    """The state of one run in its simulation: the policy and its learner (None: nothing
+    learns), the homing session, the fixed evaluation targets, the curve recorded so far
+    (``record``), the learning counters, the lattice snapshots and the last evaluation's path."""
+
+    def __init__(self, cfg: RunConfig, sim, rng, run_seed: int, t0: float):
+        case = self.case = cfg.case
+        self.cfg, self.sim, self.rng, self.t0 = cfg, sim, rng, t0
+        self.robot = sim.robot
+        self.record: dict = {"run": cfg.run, "seed": run_seed, "curve": {
+            "step": [], "mpe_m": [], "msd_steps_per_m": [], "capped": [],
+            "eval_contact_steps": []}, "learning": {}}
+        self.out = Path(cfg.out) if cfg.out else None
+        self.start_pose = tuple(self.robot.pose)
+        self.targets = eval_targets(case, sim)
+        self.fuse = Fusion(**case.fusion) if case.fusion is not None else None
+        self.policy, self.learner = _policy_and_learner(case, sim, rng, run_seed)
+        self.snapshots: dict[int, np.ndarray] = {}
+        self.counters = {"targets_reached": 0, "targets_capped": 0, "zero_command_targets": 0,
+                         "contact_steps": 0, "blocked_steps": 0, "travelled_m": 0.0}
+        self.trace: list = []
+        learn = self.learner.learn if self.learner else None
+        self.session = HomingSession(self.robot, sim.sensors, self.policy, case.t,
+                                     self._next_target, fuse=self.fuse, truth=self.robot,
+                                     learn=learn)
+        self.anim = Recorder(cfg.animate_every) if cfg.animate_every and self.learner else None
+
+    def current_map(self) -> ExtendedSOM | None:
+        learner = self.learner
+        return learner.som if isinstance(learner, BatchEvery) else learner
+
+    def _next_target(self):
+        target = _learning_target(self.case, self.sim, self.rng, self.robot.pose[:2])
+        return target, step_cap(_dist(self.robot.pose, target), self.case.cap_base,
+                                self.case.cap_per_m)
+
+    def learn(self, progress: Callable[[int], None] | None) -> int:
+        """Learn for ``cfg.steps`` steps, evaluating every ``cfg.eval_every`` and at the end;
+        returns the steps made."""
+        cfg, step = self.cfg, 0
         while True:
             if step % cfg.eval_every == 0 or step == cfg.steps:
-                som = current_map()
-                if som is not None and (step in cfg.snapshot_steps or step == cfg.steps):
-                    snapshots[step] = som.w_.copy()
-                if not record["curve"]["step"] or record["curve"]["step"][-1] != step:
-                    pose = robot.pose
-                    trace: list = []
-                    ev = evaluate(sim, _eval_command(case, som, policy), targets, case.t,
-                                  start_pose, case.cap_base, case.cap_per_m, fuse, trace)
-                    robot.place(*pose)  # learning goes on from where it was
-                    _add_point(record, step, ev, counters, t0)
-                    if out is not None:
-                        _atomic_json(out / "runs" / f"run_{cfg.run}.json", record)
+                self._evaluate(step)
             if step >= cfg.steps:
-                break
-            if learner is None:  # nothing learns: go straight to the next evaluation
-                nxt = min((step // cfg.eval_every + 1) * cfg.eval_every, cfg.steps)
-                if progress:
-                    progress(nxt - step)
-                step = nxt
-                continue
-            ev = session.step()  # act, observe, learn (learning.loop)
-            _count(counters, ev)
-            step += ev.counts
-            if anim is not None:
-                anim.add(step, robot.pose, ev.target, current_map())
-            if progress and ev.counts:
-                progress(1)
-        record["learning"] = dict(counters, steps=step)
-        record["wall_time_s"] = time.perf_counter() - t0
-        if out is not None:
-            _save_run(out, cfg, record, current_map(), snapshots, trace, targets, start_pose,
-                      sim)
-            if anim is not None:
-                anim.save(out / "runs" / f"run_{cfg.run}_animation.npz", record)
-    return record
+                return step
+            step = self._advance(step, progress)
+
+    def _evaluate(self, step: int) -> None:
+        """The lattice snapshot and the evaluation at ``step`` (once per step), written at once
+        to the run's curve."""
+        case, cfg, som = self.case, self.cfg, self.current_map()
+        if som is not None and (step in cfg.snapshot_steps or step == cfg.steps):
+            self.snapshots[step] = som.w_.copy()
+        if self.record["curve"]["step"] and self.record["curve"]["step"][-1] == step:
+            return
+        pose = self.robot.pose
+        self.trace = []
+        ev = evaluate(self.sim, _eval_command(case, som, self.policy), self.targets, case.t,
+                      self.start_pose, case.cap_base, case.cap_per_m, self.fuse, self.trace)
+        self.robot.place(*pose)  # learning goes on from where it was
+        _add_point(self.record, step, ev, self.counters, self.t0)
+        if self.out is not None:
+            _atomic_json(self.out / "runs" / f"run_{cfg.run}.json", self.record)
+
+    def _advance(self, step: int, progress: Callable[[int], None] | None) -> int:
+        """One session event (act, observe, learn; learning.loop), or, if nothing learns, a
+        jump to the next evaluation; returns the new step."""
+        if self.learner is None:
+            nxt = min((step // self.cfg.eval_every + 1) * self.cfg.eval_every, self.cfg.steps)
+            if progress:
+                progress(nxt - step)
+            return nxt
+        ev = self.session.step()
+        _count(self.counters, ev)
+        step += ev.counts
+        if self.anim is not None:
+            self.anim.add(step, self.robot.pose, ev.target, self.current_map())
+        if progress and ev.counts:
+            progress(1)
+        return step
+
+    def finish(self, steps: int) -> None:
+        """The final counters, and the run's files if it has an output directory."""
+        self.record["learning"] = dict(self.counters, steps=steps)
+        self.record["wall_time_s"] = time.perf_counter() - self.t0
+        if self.out is None:
+            return
+        _save_run(self.out, self.cfg, self.record, self.current_map(), self.snapshots,
+                  self.trace, self.targets, self.start_pose, self.sim)
+        if self.anim is not None:
+            self.anim.save(self.out / "runs" / f"run_{self.cfg.run}_animation.npz", self.record)
 
 
 def _count(counters: dict, ev) -> None:
@@ -565,79 +604,123 @@ def run_plans(plans: list[Plan], engine: str = "process", jobs: int | None = Non
     from .engines import Terminated, make_engine
 
     eng = make_engine(engine, jobs, address)
-    t0 = time.perf_counter()
-    records: list[dict[int, dict]] = [{} for _ in plans]
-    todo: list[tuple[int, RunConfig]] = []
-    for p, plan in enumerate(plans):
-        for cfg in plan.cfgs:
-            rec = completed_record(cfg) if resume else None
-            if rec is not None:
-                records[p][cfg.run] = rec
-            else:  # results.json will hold this invocation's runs only
-                k = cfg.run
-                for name in (f"run_{k}.done", f"run_{k}.json", f"run_{k}.json.tmp",
-                             f"run_{k}_lattice.npz", f"run_{k}_trajectory.npz"):
-                    (Path(cfg.out) / "runs" / name).unlink(missing_ok=True)
-                todo.append((p, cfg))
+    book = _PlansBook(plans, on_case)
+    todo = book.collect(resume)
     todo.sort(key=lambda pc: -_cost(pc[1]))  # longest first: a shorter tail on few cores
-    results: list[dict | None] = [None] * len(plans)
-
-    def finish(p: int, interrupted: bool = False, by: str | None = None) -> None:
-        plan = plans[p]
-        recs = dict(records[p])
-        for cfg in plan.cfgs:  # unfinished runs left their curve up to their last evaluation
-            (plan.out / "runs" / f"run_{cfg.run}.json.tmp").unlink(missing_ok=True)
-            if cfg.run not in recs:
-                path = plan.out / "runs" / f"run_{cfg.run}.json"
-                if path.exists():
-                    rec = json.loads(path.read_text())
-                    rec["incomplete"] = True
-                    recs[cfg.run] = rec
-        results[p] = summarise(plan.case, [recs[k] for k in sorted(recs)], plan.run_params,
-                               interrupted, time.perf_counter() - t0)
-        if by is not None:
-            results[p]["interrupted_by"] = by
-        _atomic_json(plan.out / "results.json", results[p])
-        if on_case is not None:
-            on_case(plan, results[p])
-
-    def done(i: int, result: tuple[dict, dict | None]) -> None:
-        p, cfg = todo[i]
-        record, files = result
-        for rel, data in (files or {}).items():  # a run made on another host
-            path = Path(cfg.out) / rel
-            tmp = path.with_name(path.name + ".part")
-            tmp.write_bytes(data)
-            os.replace(tmp, path)
-        _mark_done(cfg)
-        records[p][cfg.run] = record
-        if len(records[p]) == len(plans[p].cfgs):
-            finish(p)
-
-    for p, plan in enumerate(plans):  # cases with nothing left to run
-        if len(records[p]) == len(plan.cfgs):
-            finish(p)
-    bar = None
-    if progress_bar and todo:
-        from tqdm import tqdm
-        total = sum(c.steps for plan in plans for c in plan.cfgs)
-        names = ", ".join(plan.case.name for plan in plans)
-        bar = tqdm(total=total, initial=total - sum(c.steps for _, c in todo), unit="step",
-                   desc=f"case {names}" if len(plans) == 1 else f"{len(plans)} cases",
-                   smoothing=0.1)
+    book.finish_complete()
+    bar = _progress_bar(plans, todo) if progress_bar and todo else None
     interrupted, by = False, None
     fn = functools.partial(run_task, host=socket.gethostname()) if eng.name == "ray" else run_task
     try:
-        eng.map(fn, [cfg for _, cfg in todo], progress=bar.update if bar else None, done=done)
+        eng.map(fn, [cfg for _, cfg in todo], progress=bar.update if bar else None,
+                done=lambda i, result: book.done(*todo[i], result))
     except KeyboardInterrupt as exc:
         interrupted, by = True, "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
     finally:
         if bar is not None:
             bar.close()
-    for p in range(len(plans)):
-        if results[p] is None:
-            finish(p, interrupted, by)
-    return results, interrupted
+    book.finish_rest(interrupted, by)
+    return book.results, interrupted
+
+
+class _PlansBook:
+    """The records of every plan's runs as they come in, and each plan's results.json, written
+    as soon as its last run is done (or at the end, with what was measured)."""
+
+    def __init__(self, plans: list[Plan], on_case: Callable[[Plan, dict], None] | None):
+        self.plans, self.on_case = plans, on_case
+        self.t0 = time.perf_counter()
+        self.records: list[dict[int, dict]] = [{} for _ in plans]
+        self.results: list[dict | None] = [None] * len(plans)
+
+    def collect(self, resume: bool) -> list[tuple[int, RunConfig]]:
+        """The runs to run, as (plan index, config); with ``resume`` the records of the runs
+        already complete are taken instead, the files of the others removed."""
+        todo: list[tuple[int, RunConfig]] = []
+        for p, plan in enumerate(self.plans):
+            for cfg in plan.cfgs:
+                rec = completed_record(cfg) if resume else None
+                if rec is not None:
+                    self.records[p][cfg.run] = rec
+                else:  # results.json will hold this invocation's runs only
+                    _remove_run_files(cfg)
+                    todo.append((p, cfg))
+        return todo
+
+    def done(self, p: int, cfg: RunConfig, result: tuple[dict, dict | None]) -> None:
+        """A run has finished: its files (from another host) and marker, and its plan's
+        results.json if it was the last."""
+        record, files = result
+        _write_files(Path(cfg.out), files or {})
+        _mark_done(cfg)
+        self.records[p][cfg.run] = record
+        if len(self.records[p]) == len(self.plans[p].cfgs):
+            self.finish(p)
+
+    def finish_complete(self) -> None:
+        """The results.json of the plans with nothing left to run."""
+        for p, plan in enumerate(self.plans):
+            if len(self.records[p]) == len(plan.cfgs):
+                self.finish(p)
+
+    def finish_rest(self, interrupted: bool, by: str | None) -> None:
+        for p in range(len(self.plans)):
+            if self.results[p] is None:
+                self.finish(p, interrupted, by)
+
+    def finish(self, p: int, interrupted: bool = False, by: str | None = None) -> None:
+        plan = self.plans[p]
+        recs = _with_unfinished(plan, self.records[p])
+        res = summarise(plan.case, [recs[k] for k in sorted(recs)], plan.run_params,
+                        interrupted, time.perf_counter() - self.t0)
+        if by is not None:
+            res["interrupted_by"] = by
+        self.results[p] = res
+        _atomic_json(plan.out / "results.json", res)
+        if self.on_case is not None:
+            self.on_case(plan, res)
+
+
+def _remove_run_files(cfg: RunConfig) -> None:
+    k = cfg.run
+    for name in (f"run_{k}.done", f"run_{k}.json", f"run_{k}.json.tmp",
+                 f"run_{k}_lattice.npz", f"run_{k}_trajectory.npz"):
+        (Path(cfg.out) / "runs" / name).unlink(missing_ok=True)
+
+
+def _write_files(out: Path, files: dict[str, bytes]) -> None:
+    """The files of a run made on another host, each through a temporary file and a rename."""
+    for rel, data in files.items():
+        path = out / rel
+        tmp = path.with_name(path.name + ".part")
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+
+
+def _with_unfinished(plan: Plan, records: dict[int, dict]) -> dict[int, dict]:
+    """``records`` and, marked incomplete, the curves that unfinished runs left up to their
+    last evaluation."""
+    recs = dict(records)
+    for cfg in plan.cfgs:
+        (plan.out / "runs" / f"run_{cfg.run}.json.tmp").unlink(missing_ok=True)
+        if cfg.run not in recs:
+            path = plan.out / "runs" / f"run_{cfg.run}.json"
+            if path.exists():
+                rec = json.loads(path.read_text())
+                rec["incomplete"] = True
+                recs[cfg.run] = rec
+    return recs
+
+
+def _progress_bar(plans: list[Plan], todo: list[tuple[int, RunConfig]]):
+    """One tqdm bar over all the plans' steps, the complete runs' steps already counted."""
+    from tqdm import tqdm
+
+    total = sum(c.steps for plan in plans for c in plan.cfgs)
+    names = ", ".join(plan.case.name for plan in plans)
+    return tqdm(total=total, initial=total - sum(c.steps for _, c in todo), unit="step",
+                desc=f"case {names}" if len(plans) == 1 else f"{len(plans)} cases",
+                smoothing=0.1)
 
 
 def run_case(case: Case, runs: int, steps: int, eval_every: int, seed: int, physics: str,
