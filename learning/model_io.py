@@ -128,79 +128,110 @@ def load_model(path) -> ExtendedSOM:
     Raises ModelFileError (a ValueError) naming the file and the problem.
     """
     where = str(path)
-    if not os.path.isfile(path):
-        raise ModelFileError(f"{where}: no such model file")
-    try:
-        f = h5py.File(path, "r")
-    except Exception as exc:  # noqa: BLE001 - h5py raises OSError, and others on damage
-        raise ModelFileError(f"{where}: not a readable HDF5 file ({one_line(exc)})") from None
+    f = _open_file(path, where)
     try:
         with f:
-            if "som" not in f or not isinstance(f["som"], h5py.Group):
-                raise ModelFileError(f"{where}: missing group /som")
-            g = f["som"]
-            for key in ("format_version", "software_version", "t", "X", "Y"):
-                if key not in g.attrs:
-                    raise ModelFileError(f"{where}: missing attribute /som.{key}")
+            g = _som_group(f, where)
             fv = g.attrs["format_version"]
-            if not isinstance(fv, int | np.integer) or int(fv) != FORMAT_VERSION:
-                raise ModelFileError(f"{where}: format version {fv!r} is not supported "
-                                     f"(this software reads {FORMAT_VERSION})")
-            sv = g.attrs["software_version"]
-            sv = sv.decode() if isinstance(sv, bytes) else sv
-            if not isinstance(sv, str) or not sv:
-                raise ModelFileError(f"{where}: attribute software_version={sv!r} is invalid")
-            values = {}
-            for fld in fields(SOMParams):
-                if fld.name not in g.attrs:
-                    if fld.name in ADDED_PARAMETERS:
-                        continue  # an older file: the default is the behaviour it was made with
-                    raise ModelFileError(f"{where}: missing attribute /som.{fld.name}")
-                values[fld.name] = _param_from_attr(fld.name, str(fld.type), g.attrs[fld.name],
-                                                    where)
-            try:
-                params = SOMParams(**values)
-            except (TypeError, ValueError) as exc:
-                raise ModelFileError(f"{where}: {exc}") from None
+            sv = _software_version(g, where)
+            params = _params(g, where)
             t = _param_from_attr("t", "int", g.attrs["t"], where)
-            if isinstance(fv, bool | np.bool_):
+            if isinstance(fv, bool | np.bool_):  # True passed _som_group's integer check
                 raise ModelFileError(f"{where}: format version {fv!r} is not supported")
             if t < 0:
                 raise ModelFileError(f"{where}: attribute t={t} must be >= 0")
             n = params.X * params.Y
-            arrays = {}
-            for key, shape in (("w", (n, 2)), ("M", (n, 2, 2))):
-                if key not in g or not isinstance(g[key], h5py.Dataset):
-                    raise ModelFileError(f"{where}: missing dataset /som/{key}")
-                ds = g[key]
-                if ds.dtype.kind not in "fiu":
-                    raise ModelFileError(f"{where}: dataset /som/{key} has dtype {ds.dtype}, "
-                                         "expected real numbers")
-                if ds.shape != shape:
-                    raise ModelFileError(f"{where}: dataset /som/{key} has shape {ds.shape}, "
-                                         f"expected {shape} for a {params.X}x{params.Y} lattice")
-                try:
-                    arr = np.asarray(ds[()], dtype=np.float64)
-                except (OSError, TypeError, ValueError) as exc:
-                    raise ModelFileError(f"{where}: dataset /som/{key} cannot be read "
-                                         f"({str(exc).splitlines()[0]})") from None
-                if not np.all(np.isfinite(arr)):
-                    raise ModelFileError(f"{where}: dataset /som/{key} has non-finite values")
-                arrays[key] = arr
-            extra = {}
-            for k, v in f.attrs.items():
-                if isinstance(v, bytes):
-                    v = v.decode()
-                if isinstance(v, str):
-                    try:
-                        v = json.loads(v) if v[:1] in "[{" else v
-                    except json.JSONDecodeError:
-                        pass
-                extra[k] = v
-        som = ExtendedSOM.from_state(params, arrays["w"], arrays["M"], t, file_attrs=extra)
+            w = _dataset(g, "w", (n, 2), params, where)
+            M = _dataset(g, "M", (n, 2, 2), params, where)
+            extra = _root_attrs(f)
+        som = ExtendedSOM.from_state(params, w, M, t, file_attrs=extra)
     except ModelFileError:
         raise
     except Exception as exc:  # noqa: BLE001 - whatever h5py/numpy raise on a damaged file
         raise ModelFileError(f"{where}: corrupted model file ({one_line(exc)})") from None
     som.saved_version_ = sv
     return som
+
+
+def _open_file(path, where: str) -> h5py.File:
+    if not os.path.isfile(path):
+        raise ModelFileError(f"{where}: no such model file")
+    try:
+        return h5py.File(path, "r")
+    except Exception as exc:  # noqa: BLE001 - h5py raises OSError, and others on damage
+        raise ModelFileError(f"{where}: not a readable HDF5 file ({one_line(exc)})") from None
+
+
+def _som_group(f: h5py.File, where: str) -> h5py.Group:
+    """The group /som with the attributes every version has, and a supported format version."""
+    if "som" not in f or not isinstance(f["som"], h5py.Group):
+        raise ModelFileError(f"{where}: missing group /som")
+    g = f["som"]
+    for key in ("format_version", "software_version", "t", "X", "Y"):
+        if key not in g.attrs:
+            raise ModelFileError(f"{where}: missing attribute /som.{key}")
+    fv = g.attrs["format_version"]
+    if not isinstance(fv, int | np.integer) or int(fv) != FORMAT_VERSION:
+        raise ModelFileError(f"{where}: format version {fv!r} is not supported "
+                             f"(this software reads {FORMAT_VERSION})")
+    return g
+
+
+def _software_version(g: h5py.Group, where: str) -> str:
+    sv = g.attrs["software_version"]
+    sv = sv.decode() if isinstance(sv, bytes) else sv
+    if not isinstance(sv, str) or not sv:
+        raise ModelFileError(f"{where}: attribute software_version={sv!r} is invalid")
+    return sv
+
+
+def _params(g: h5py.Group, where: str) -> SOMParams:
+    """The SOMParams stored as attributes of /som (an older file may lack ADDED_PARAMETERS)."""
+    values = {}
+    for fld in fields(SOMParams):
+        if fld.name not in g.attrs:
+            if fld.name in ADDED_PARAMETERS:
+                continue  # an older file: the default is the behaviour it was made with
+            raise ModelFileError(f"{where}: missing attribute /som.{fld.name}")
+        values[fld.name] = _param_from_attr(fld.name, str(fld.type), g.attrs[fld.name], where)
+    try:
+        return SOMParams(**values)
+    except (TypeError, ValueError) as exc:
+        raise ModelFileError(f"{where}: {exc}") from None
+
+
+def _dataset(g: h5py.Group, key: str, shape: tuple[int, ...], params: SOMParams,
+             where: str) -> np.ndarray:
+    """The dataset /som/KEY as float64 of ``shape``, every value finite."""
+    if key not in g or not isinstance(g[key], h5py.Dataset):
+        raise ModelFileError(f"{where}: missing dataset /som/{key}")
+    ds = g[key]
+    if ds.dtype.kind not in "fiu":
+        raise ModelFileError(f"{where}: dataset /som/{key} has dtype {ds.dtype}, "
+                             "expected real numbers")
+    if ds.shape != shape:
+        raise ModelFileError(f"{where}: dataset /som/{key} has shape {ds.shape}, "
+                             f"expected {shape} for a {params.X}x{params.Y} lattice")
+    try:
+        arr = np.asarray(ds[()], dtype=np.float64)
+    except (OSError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{where}: dataset /som/{key} cannot be read "
+                             f"({str(exc).splitlines()[0]})") from None
+    if not np.all(np.isfinite(arr)):
+        raise ModelFileError(f"{where}: dataset /som/{key} has non-finite values")
+    return arr
+
+
+def _root_attrs(f: h5py.File) -> dict:
+    """The root attributes (``extra_attrs`` of save_model), JSON text decoded."""
+    extra = {}
+    for k, v in f.attrs.items():
+        if isinstance(v, bytes):
+            v = v.decode()
+        if isinstance(v, str):
+            try:
+                v = json.loads(v) if v[:1] in "[{" else v
+            except json.JSONDecodeError:
+                pass
+        extra[k] = v
+    return extra
