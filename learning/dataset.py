@@ -147,57 +147,10 @@ class BabbleWriter:
 
     def _open(self, attrs: dict, append: bool, force: bool, expected: int | None) -> None:
         """Open (append) or create the file, write the session's attributes, reserve rows."""
-        import h5py
-
         if append:
-            existing = _read(self.path)  # validates; raises DatasetError
-            self._segment_attrs = {}
-            for key in MATCH_ATTRS:
-                if key in attrs and not _same(existing.attrs.get(key), attrs[key]):
-                    if not force:
-                        raise DatasetError(f"{self.path}: made with other {key} "
-                                           f"({_short(existing.attrs.get(key), attrs[key])}); "
-                                           "use --force to append anyway")
-                    self._segment_attrs[key] = attrs[key]
-            with h5py.File(self.path, "r", locking=False) as f:
-                spare = f["samples"]["v"].shape[0] - int(existing.n)
-            # room for one block before anything in the file changes
-            self._ensure_space(0 if spare >= self.block else _growth_bytes(self.block,
-                                                                          self.block))
-            try:
-                self._f = h5py.File(self.path, "a", locking=False)
-            except OSError as exc:
-                raise DatasetError(f"{self.path}: cannot open for appending ({_first(exc)})") \
-                    from None
-            self.n_start = int(existing.n)
-            segments = existing.attrs.get("segments") or []
-            # the file keeps the attributes of its first segment; a forced segment records its
-            # own in "segments", and the command range grows to cover every segment
-            keep = set(existing.attrs) | {"seed", "created", "software_version"}
-            new_attrs = {k: v for k, v in attrs.items() if k not in keep}
-            for key, pick in (("cmin", min), ("cmax", max)):
-                if key in self._segment_attrs and isinstance(existing.attrs.get(key), int):
-                    new_attrs[key] = pick(existing.attrs[key], int(attrs[key]))
+            segments, new_attrs = self._open_existing(attrs, force)
         else:
-            self._segment_attrs = {}
-            self._ensure_space(_growth_bytes(self.block, self.block))
-            try:
-                self._f = h5py.File(self.path, "w", locking=False, libver=LIBVER)
-            except OSError as exc:
-                raise DatasetError(f"{self.path}: cannot create ({_first(exc)})") from None
-            self._f.attrs["schema"] = SCHEMA
-            self._f.attrs["schema_version"] = SCHEMA_VERSION
-            grp = self._f.create_group("samples")
-            for name, (shape, kind) in COLUMNS.items():
-                grp.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape),
-                                   dtype="f8" if kind == "f" else "i4",
-                                   chunks=(self.block, *shape),
-                                   fillvalue=np.nan if kind == "f" else 0)
-            for name, units in UNITS.items():
-                grp[name].attrs["units"] = units
-            self.n_start = 0
-            segments = []
-            new_attrs = attrs
+            segments, new_attrs = self._create(attrs)
         self._n_file = self.n_start
         self._capacity = self._f["samples"]["v"].shape[0]
         segment = {"start": self.n_start, "seed": attrs.get("seed"),
@@ -219,6 +172,63 @@ class BabbleWriter:
         ahead = max(min(int(expected or 0), MAX_AHEAD), self.block)
         self._reserve(self._n_file + ahead, at_least=self._n_file + self.block)
         self._f.flush()
+
+    def _open_existing(self, attrs: dict, force: bool) -> tuple[list, dict]:
+        """Open the file to append (its attributes checked against ``attrs``); returns its
+        segments and the attributes to write."""
+        import h5py
+
+        existing = _read(self.path)  # validates; raises DatasetError
+        self._segment_attrs = {}
+        for key in MATCH_ATTRS:
+            if key in attrs and not _same(existing.attrs.get(key), attrs[key]):
+                if not force:
+                    raise DatasetError(f"{self.path}: made with other {key} "
+                                       f"({_short(existing.attrs.get(key), attrs[key])}); "
+                                       "use --force to append anyway")
+                self._segment_attrs[key] = attrs[key]
+        with h5py.File(self.path, "r", locking=False) as f:
+            spare = f["samples"]["v"].shape[0] - int(existing.n)
+        # room for one block before anything in the file changes
+        self._ensure_space(0 if spare >= self.block else _growth_bytes(self.block, self.block))
+        try:
+            self._f = h5py.File(self.path, "a", locking=False)
+        except OSError as exc:
+            raise DatasetError(f"{self.path}: cannot open for appending ({_first(exc)})") \
+                from None
+        self.n_start = int(existing.n)
+        segments = existing.attrs.get("segments") or []
+        # the file keeps the attributes of its first segment; a forced segment records its
+        # own in "segments", and the command range grows to cover every segment
+        keep = set(existing.attrs) | {"seed", "created", "software_version"}
+        new_attrs = {k: v for k, v in attrs.items() if k not in keep}
+        for key, pick in (("cmin", min), ("cmax", max)):
+            if key in self._segment_attrs and isinstance(existing.attrs.get(key), int):
+                new_attrs[key] = pick(existing.attrs[key], int(attrs[key]))
+        return segments, new_attrs
+
+    def _create(self, attrs: dict) -> tuple[list, dict]:
+        """Create the file with its empty datasets; returns no segments and ``attrs``."""
+        import h5py
+
+        self._segment_attrs = {}
+        self._ensure_space(_growth_bytes(self.block, self.block))
+        try:
+            self._f = h5py.File(self.path, "w", locking=False, libver=LIBVER)
+        except OSError as exc:
+            raise DatasetError(f"{self.path}: cannot create ({_first(exc)})") from None
+        self._f.attrs["schema"] = SCHEMA
+        self._f.attrs["schema_version"] = SCHEMA_VERSION
+        grp = self._f.create_group("samples")
+        for name, (shape, kind) in COLUMNS.items():
+            grp.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape),
+                               dtype="f8" if kind == "f" else "i4",
+                               chunks=(self.block, *shape),
+                               fillvalue=np.nan if kind == "f" else 0)
+        for name, units in UNITS.items():
+            grp[name].attrs["units"] = units
+        self.n_start = 0
+        return [], attrs
 
     def _abandon(self, created: bool) -> None:
         """After a failed open: close, remove a file this writer created, drop the lock."""
