@@ -24,6 +24,43 @@ import numpy as np
 
 
 def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        for name in ("learn", "steps"):
+            if getattr(args, name) < 0:
+                raise ValueError(f"--{name} must be >= 0")
+        if args.speedup <= 0:
+            raise ValueError("--speedup must be > 0")
+        import gymnasium as gym
+
+        import khepera.envs  # noqa: F401
+        from khepera.params import parse_overrides
+
+        parse_overrides(args.robot)
+    except ImportError:
+        print('error: needs the [gym] extra: pip install -e ".[gym]"', file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    env_id = "khepera/Homing-v0" if args.env == "homing" else "khepera/Arena-v0"
+    kw = dict(backend=args.backend, robot=args.robot)
+    step_time = 1.024 if args.env == "homing" else 0.256
+    act, policy = _controller(args, gym, env_id, kw, step_time)
+    env = gym.make(env_id, seed=args.seed + 1, render_mode="human", follow=args.follow,
+                   show_rays=args.rays, **kw)
+    if not env.unwrapped.sim.gui:
+        print("error: no display for the PyBullet GUI (set DISPLAY or use xvfb-run)",
+              file=sys.stderr)
+        env.close()
+        return 2
+    delay = args.delay if args.delay is not None else step_time / args.speedup
+    arrived = _watch(env, act, policy, args, delay)
+    print(f"{args.steps} steps, {arrived} targets reached")
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--env", choices=("homing", "arena"), default="arena")
     ap.add_argument("--controller", choices=("som", "apriori"), default="som")
@@ -39,53 +76,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--screenshot", type=Path, default=None)
     ap.add_argument("--screenshot-method", choices=("opengl", "screen"), default="screen",
                     help="screen: the X screen (shows the rays); opengl: the camera's view")
-    args = ap.parse_args(argv)
-    try:
-        for name in ("learn", "steps"):
-            if getattr(args, name) < 0:
-                raise ValueError(f"--{name} must be >= 0")
-        if args.speedup <= 0:
-            raise ValueError("--speedup must be > 0")
-        import gymnasium as gym
+    return ap
 
-        import khepera.envs  # noqa: F401
-        from khepera.params import parse_overrides
-        from khepera.render import gui_screenshot
-        from learning.controllers import AprioriController
-        from learning.gym_policy import SOMPolicy, learn_online
 
-        parse_overrides(args.robot)
-    except ImportError:
-        print('error: needs the [gym] extra: pip install -e ".[gym]"', file=sys.stderr)
-        return 2
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    env_id = "khepera/Homing-v0" if args.env == "homing" else "khepera/Arena-v0"
-    case = "5.3-nlms" if args.env == "homing" else "6-fast"
-    kw = dict(backend=args.backend, robot=args.robot)
-    step_time = 1.024 if args.env == "homing" else 0.256
-    if args.controller == "som":
-        policy = SOMPolicy.from_case(case, seed=args.seed)
-        if args.learn:
-            train = gym.make(env_id, seed=args.seed, **kw)
-            learn_online(train, policy, args.learn)
-            train.close()
-        act = policy.act
-    else:
+def _controller(args, gym, env_id: str, kw: dict, step_time: float):
+    """(act, policy): the SOM of 5.3-nlms / 6-fast, first trained for --learn steps without
+    the GUI, and its policy (which learns on); or the analytic controller and None."""
+    from learning.controllers import AprioriController
+    from learning.gym_policy import SOMPolicy, learn_online
+
+    if args.controller != "som":
         ctrl = AprioriController(dt=step_time)
-        policy = None
+        return (lambda obs: np.array(ctrl.command(obs), dtype=np.float32)), None
+    case = "5.3-nlms" if args.env == "homing" else "6-fast"
+    policy = SOMPolicy.from_case(case, seed=args.seed)
+    if args.learn:
+        train = gym.make(env_id, seed=args.seed, **kw)
+        learn_online(train, policy, args.learn)
+        train.close()
+    return policy.act, policy
 
-        def act(obs):
-            return np.array(ctrl.command(obs), dtype=np.float32)
-    env = gym.make(env_id, seed=args.seed + 1, render_mode="human", follow=args.follow,
-                   show_rays=args.rays, **kw)
-    if not env.unwrapped.sim.gui:
-        print("error: no display for the PyBullet GUI (set DISPLAY or use xvfb-run)",
-              file=sys.stderr)
-        env.close()
-        return 2
-    delay = args.delay if args.delay is not None else step_time / args.speedup
+
+def _watch(env, act, policy, args, delay: float) -> int:
+    """--steps steps in the GUI (``delay`` s apart), then the screenshot; the targets reached.
+    Ctrl-C stops early; the window is closed in any case."""
+    from khepera.render import gui_screenshot
+
     obs, _ = env.reset()
     arrived = 0
     try:
@@ -106,8 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         pass
     finally:
         env.close()
-    print(f"{args.steps} steps, {arrived} targets reached")
-    return 0
+    return arrived
 
 
 if __name__ == "__main__":
