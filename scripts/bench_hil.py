@@ -99,6 +99,26 @@ def measure_idle(url: str, idle: float, n: int, speedup: float, cmd: str = "H") 
 
 
 def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        bauds, commands, transports, idle_physics, idle_worlds, idle_speedups = _settings(args)
+        rows = _roundtrip_rows(args, transports, bauds, commands)
+        idle_rows = _idle_rows(args, idle_physics, idle_worlds, idle_speedups)
+    except (ValueError, OSError) as exc:
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    result = {"benchmark": "hil_roundtrip", "software_version": __version__,
+              "python": platform.python_version(), "cpus": os.cpu_count(),
+              "load_avg_1min": os.getloadavg()[0], "target_overhead_ms": 1.0, "rows": rows,
+              "idle_rows": idle_rows}
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        _print_tables(args, result)
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--queries", type=int, default=300, help="queries per case without baud delay")
     ap.add_argument("--baud-queries", type=int, default=60, help="queries per case with delay")
@@ -112,76 +132,81 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--idle", type=float, default=0.2, help="idle time before each query [s]")
     ap.add_argument("--idle-queries", type=int, default=30)
     ap.add_argument("--json", action="store_true", help="print one JSON object")
-    args = ap.parse_args(argv)
-    try:
-        bauds = [None if b.strip().lower() in ("none", "0", "off") else int(b)
-                 for b in args.bauds.split(",")]
-        commands = [c.strip() for c in args.commands.split(",")]
-        transports = [t.strip() for t in args.transports.split(",")]
-        if any(t not in ("tcp", "pty") for t in transports):
-            raise ValueError(f"--transports {args.transports}: use tcp and/or pty")
-        if any(c not in ("B", "E", "H", "K", "N", "O") for c in commands):
-            raise ValueError(f"--commands {args.commands}: use read commands B,E,H,K,N,O")
-        idle_physics = [p.strip() for p in args.idle_physics.split(",") if p.strip()]
-        idle_worlds = [w.strip() for w in args.idle_worlds.split(",") if w.strip()]
-        idle_speedups = [float(x) for x in args.idle_speedups.split(",") if x.strip()]
-        if not (args.idle >= 0 and args.idle_queries >= 1):
-            raise ValueError("--idle must be >= 0 and --idle-queries >= 1")
-        rows = []
-        for transport in transports:
-            for baud in bauds:
-                proc, url = start_emulator(transport, baud)
+    return ap
+
+
+def _settings(args) -> tuple[list, list[str], list[str], list[str], list[str], list[float]]:
+    """The comma-separated lists of the command line (bauds: None = no baud delay), checked."""
+    bauds = [None if b.strip().lower() in ("none", "0", "off") else int(b)
+             for b in args.bauds.split(",")]
+    commands = [c.strip() for c in args.commands.split(",")]
+    transports = [t.strip() for t in args.transports.split(",")]
+    if any(t not in ("tcp", "pty") for t in transports):
+        raise ValueError(f"--transports {args.transports}: use tcp and/or pty")
+    if any(c not in ("B", "E", "H", "K", "N", "O") for c in commands):
+        raise ValueError(f"--commands {args.commands}: use read commands B,E,H,K,N,O")
+    idle_physics = [p.strip() for p in args.idle_physics.split(",") if p.strip()]
+    idle_worlds = [w.strip() for w in args.idle_worlds.split(",") if w.strip()]
+    idle_speedups = [float(x) for x in args.idle_speedups.split(",") if x.strip()]
+    if not (args.idle >= 0 and args.idle_queries >= 1):
+        raise ValueError("--idle must be >= 0 and --idle-queries >= 1")
+    return bauds, commands, transports, idle_physics, idle_worlds, idle_speedups
+
+
+def _roundtrip_rows(args, transports: list[str], bauds: list, commands: list[str]) -> list[dict]:
+    """The round-trip table: one emulator per transport and baud, every command through it."""
+    rows = []
+    for transport in transports:
+        for baud in bauds:
+            proc, url = start_emulator(transport, baud)
+            try:
+                for cmd in commands:
+                    n = args.baud_queries if baud else args.queries
+                    rows.append({"transport": transport, "baud": baud,
+                                 **measure(url, baud, cmd, n)})
+            finally:
+                proc.terminate()
+                proc.wait(10)
+    return rows
+
+
+def _idle_rows(args, physics_modes: list[str], worlds: list[str],
+               speedups: list[float]) -> list[dict]:
+    """The idle-line table: one emulator (pty, no motor noise) per physics, world, speedup."""
+    rows = []
+    for physics in physics_modes:
+        for world in worlds:
+            for speedup in speedups:
+                extra = ("--physics", physics, "--world", world, "--speedup", f"{speedup:g}",
+                         "--robot", "motor_noise=0")
+                proc, url = start_emulator("pty", None, extra)
                 try:
-                    for cmd in commands:
-                        n = args.baud_queries if baud else args.queries
-                        rows.append({"transport": transport, "baud": baud,
-                                     **measure(url, baud, cmd, n)})
+                    rows.append({"physics": physics, "world": world, "speedup": speedup,
+                                 **measure_idle(url, args.idle, args.idle_queries, speedup)})
                 finally:
                     proc.terminate()
                     proc.wait(10)
-        idle_rows = []
-        for physics in idle_physics:
-            for world in idle_worlds:
-                for speedup in idle_speedups:
-                    extra = ("--physics", physics, "--world", world, "--speedup", f"{speedup:g}",
-                             "--robot", "motor_noise=0")
-                    proc, url = start_emulator("pty", None, extra)
-                    try:
-                        idle_rows.append({"physics": physics, "world": world,
-                                          "speedup": speedup,
-                                          **measure_idle(url, args.idle, args.idle_queries,
-                                                       speedup)})
-                    finally:
-                        proc.terminate()
-                        proc.wait(10)
-    except (ValueError, OSError) as exc:
-        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
-    result = {"benchmark": "hil_roundtrip", "software_version": __version__,
-              "python": platform.python_version(), "cpus": os.cpu_count(),
-              "load_avg_1min": os.getloadavg()[0], "target_overhead_ms": 1.0, "rows": rows,
-              "idle_rows": idle_rows}
-    if args.json:
-        print(json.dumps(result, indent=2))
-        return 0
+    return rows
+
+
+def _print_tables(args, result: dict) -> None:
     print(f"{'transport':<9} {'baud':>6} {'cmd':>3} {'n':>4} {'mean ms':>8} {'p95 ms':>8} "
           f"{'wire ms':>8} {'over ms':>8} {'over p95':>8}")
-    for r in rows:
+    for r in result["rows"]:
         print(f"{r['transport']:<9} {r['baud'] or 'off':>6} {r['command']:>3} {r['queries']:>4} "
               f"{r['mean_ms']:8.3f} {r['p95_ms']:8.3f} {r['wire_ms']:8.3f} "
               f"{r['overhead_mean_ms']:8.3f} {r['overhead_p95_ms']:8.3f}")
-    if idle_rows:
+    if result["idle_rows"]:
         print(f"\nreply after an idle line ({args.idle:g} s, robot spinning, pty, no baud delay)")
         print(f"{'physics':<9} {'world':<6} {'speedup':>7} {'cmd':>3} {'n':>4} {'p50 ms':>8} "
               f"{'p95 ms':>8} {'max ms':>8} {'robot t':>7}")
-        for r in idle_rows:
+        for r in result["idle_rows"]:
             print(f"{r['physics']:<9} {r['world']:<6} {r['speedup']:7g} {r['command']:>3} "
                   f"{r['queries']:>4} {r['p50_ms']:8.2f} {r['p95_ms']:8.2f} {r['max_ms']:8.2f} "
                   f"{r['robot_time_ratio']:7.3f}")
         print("(robot t: robot time over wall time x speedup; < 1: the emulator fell behind)")
     print(f"(load average {result['load_avg_1min']:.2f} on {result['cpus']} cpus; target "
           f"overhead <= 1 ms)")
-    return 0
 
 
 if __name__ == "__main__":
