@@ -61,7 +61,6 @@ def write_animation(data, X: int, Y: int, world: str, path: str | Path, fps: int
     import matplotlib.pyplot as plt
     from matplotlib import animation
 
-    from khepera.render import plot_map
     from khepera.world import load_world
 
     path = Path(path)
@@ -73,55 +72,24 @@ def write_animation(data, X: int, Y: int, world: str, path: str | Path, fps: int
     W = np.asarray(data["w"], dtype=float)
     if len(w_steps) == 0:
         raise ValueError("animation: the recording holds no lattice snapshot")
-    ev_step = np.asarray(data["eval_step"], dtype=int)
-    ev_mpe = np.asarray(data["eval_mpe_m"], dtype=float)
-    ev_msd = np.asarray(data["eval_msd"], dtype=float)
+    evals = (np.asarray(data["eval_step"], dtype=int),
+             np.asarray(data["eval_mpe_m"], dtype=float),
+             np.asarray(data["eval_msd"], dtype=float))
     w_world = load_world(world)
     chord = np.stack([W[..., 0] * np.cos(W[..., 1]), W[..., 0] * np.sin(W[..., 1])], axis=-1)
     lo = chord.reshape(-1, 2).min(axis=0)
     hi = chord.reshape(-1, 2).max(axis=0)
     pad = 0.05 * max(hi - lo)
+    limits = ((lo[0] - pad, hi[0] + pad), (lo[1] - pad, hi[1] + pad))
     fig, (ax_l, ax_r) = plt.subplots(1, 2, figsize=(9, 4.5))
     fig.suptitle(title, fontsize=10)
 
     def draw(k: int):
         step = w_steps[k]
         prev = w_steps[k - 1] if k else -1
-        ax_l.clear()
-        G = chord[k].reshape(X, Y, 2)
-        for i in range(X):
-            ax_l.plot(G[i, :, 0], G[i, :, 1], color="C0", lw=0.6)
-        for j in range(Y):
-            ax_l.plot(G[:, j, 0], G[:, j, 1], color="C0", lw=0.6)
-        ax_l.plot(G[..., 0].ravel(), G[..., 1].ravel(), ".", color="C3", ms=2)
-        ax_l.set_xlim(lo[0] - pad, hi[0] + pad)
-        ax_l.set_ylim(lo[1] - pad, hi[1] + pad)
-        ax_l.set_aspect("equal")
-        ax_l.set_xlabel("x = d cos a [m]")
-        ax_l.set_ylabel("y = d sin a [m]")
-        ax_l.set_title(f"lattice w_r, step {step}", fontsize=9)
-        ax_r.clear()
-        seg = rows[(rows[:, 0] > prev) & (rows[:, 0] <= step)]
-        extent = None
-        if w_world.bounds is None and len(seg):
-            pts = np.vstack([seg[:, 1:3], seg[-1:, 3:5]])
-            c = pts[-2] if len(pts) > 1 else pts[-1]
-            half = max(0.5, float(np.max(np.abs(pts - c))) + 0.1)
-            extent = (c[0] - half, c[0] + half, c[1] - half, c[1] + half)
-        elif w_world.bounds is None:
-            extent = (-1.0, 1.0, -1.0, 1.0)
-        plot_map(w_world, ax=ax_r, extent=extent)
-        if len(seg):
-            ax_r.plot(seg[:, 1], seg[:, 2], "-", color="C0", lw=0.8)
-            ax_r.plot(seg[-1, 1], seg[-1, 2], "o", color="C0", ms=5)
-            ax_r.plot(seg[-1, 3], seg[-1, 4], "x", color="C3", ms=8, mew=2)
-        done = np.flatnonzero(ev_step <= step)
-        note = ""
-        if done.size:
-            i = done[-1]
-            mpe = (f"{ev_mpe[i]:.2f} m" if ev_mpe[i] >= 0.1 else f"{1000 * ev_mpe[i]:.1f} mm")
-            note = f"\nevaluation at step {ev_step[i]}: MPE {mpe}, MSD {ev_msd[i]:.0f} steps/m"
-        ax_r.set_title(f"robot path, steps {max(prev, 0)}-{step}{note}", fontsize=8)
+        _draw_lattice(ax_l, chord[k].reshape(X, Y, 2), limits, step)
+        _draw_path(ax_r, w_world, rows[(rows[:, 0] > prev) & (rows[:, 0] <= step)], prev, step,
+                   evals)
         return []
 
     anim = animation.FuncAnimation(fig, draw, frames=len(w_steps), blit=False)
@@ -133,6 +101,57 @@ def write_animation(data, X: int, Y: int, world: str, path: str | Path, fps: int
     anim.save(str(path), writer=writer, dpi=dpi)
     plt.close(fig)
     return path
+
+
+def _draw_lattice(ax, G: np.ndarray, limits, step: int) -> None:
+    """The lattice ``G`` (X, Y, 2) in the chord plane [m], within the run's ``limits``."""
+    ax.clear()
+    X, Y = G.shape[:2]
+    for i in range(X):
+        ax.plot(G[i, :, 0], G[i, :, 1], color="C0", lw=0.6)
+    for j in range(Y):
+        ax.plot(G[:, j, 0], G[:, j, 1], color="C0", lw=0.6)
+    ax.plot(G[..., 0].ravel(), G[..., 1].ravel(), ".", color="C3", ms=2)
+    ax.set_xlim(*limits[0])
+    ax.set_ylim(*limits[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x = d cos a [m]")
+    ax.set_ylabel("y = d sin a [m]")
+    ax.set_title(f"lattice w_r, step {step}", fontsize=9)
+
+
+def _draw_path(ax, world, seg: np.ndarray, prev: int, step: int, evals) -> None:
+    """The path of the steps after ``prev`` up to ``step`` (rows [step, x, y, target x, y])
+    over the map, the robot and its target at the end, the last evaluation's MPE and MSD."""
+    from khepera.render import plot_map
+
+    ax.clear()
+    plot_map(world, ax=ax, extent=_path_extent(world, seg))
+    if len(seg):
+        ax.plot(seg[:, 1], seg[:, 2], "-", color="C0", lw=0.8)
+        ax.plot(seg[-1, 1], seg[-1, 2], "o", color="C0", ms=5)
+        ax.plot(seg[-1, 3], seg[-1, 4], "x", color="C3", ms=8, mew=2)
+    ev_step, ev_mpe, ev_msd = evals
+    done = np.flatnonzero(ev_step <= step)
+    note = ""
+    if done.size:
+        i = done[-1]
+        mpe = (f"{ev_mpe[i]:.2f} m" if ev_mpe[i] >= 0.1 else f"{1000 * ev_mpe[i]:.1f} mm")
+        note = f"\nevaluation at step {ev_step[i]}: MPE {mpe}, MSD {ev_msd[i]:.0f} steps/m"
+    ax.set_title(f"robot path, steps {max(prev, 0)}-{step}{note}", fontsize=8)
+
+
+def _path_extent(world, seg: np.ndarray):
+    """The map's extent [m]: a bounded world's own (None); in the open, a square around the
+    path and its target (at least 1 m wide), or +-1 m without a path."""
+    if world.bounds is not None:
+        return None
+    if not len(seg):
+        return (-1.0, 1.0, -1.0, 1.0)
+    pts = np.vstack([seg[:, 1:3], seg[-1:, 3:5]])
+    c = pts[-2] if len(pts) > 1 else pts[-1]
+    half = max(0.5, float(np.max(np.abs(pts - c))) + 0.1)
+    return (c[0] - half, c[0] + half, c[1] - half, c[1] + half)
 
 
 def frame_interval(steps: int, frames: int = 60) -> int:
