@@ -389,64 +389,73 @@ def run_check(args, log=print) -> bool:
     try:
         with stop_on_signals(robot):
             robot.stop()
-            bios, proto = robot.versions()
-            verdict("versions", True, f"BIOS {bios}, protocol {proto}")
-            prox = [robot.read_proximity() for _ in range(3)]
-            top = np.max(prox, axis=0)
-            hot = [i for i, v in enumerate(top) if v >= 1000]
-            verdict("IR", None if hot else True,
-                    f"proximity {' '.join(str(int(v)) for v in prox[-1])}"
-                    + (f"; sensors {hot} saturated (something touching, or faulty)" if hot
-                       else ""))
-            amb = robot.read_ambient()
-            dark = [i for i, v in enumerate(amb) if v < 50]
-            verdict("ambient", None if dark else True,
-                    f"ambient {' '.join(str(int(v)) for v in amb)}"
-                    + (f"; sensors {dark} see a very bright light" if dark else ""))
-            robot.reset_encoders(0, 0)
-            enc0 = robot.read_encoders()
-            robot.advance(0.2)
-            enc1 = robot.read_encoders()
-            ok = enc0 == (0, 0) and enc1 == enc0
-            verdict("encoders", ok, f"set to 0,0 -> {enc0[0]},{enc0[1]}; after 0.2 s at rest "
-                                    f"{enc1[0]},{enc1[1]}")
-            t = CHECK_PULSES * 0.010 / CHECK_SPEED  # s of robot time for 1 cm
-
-            def timed(speed: int) -> tuple[float, tuple[int, int]]:
-                """Run at ``speed`` for t; the robot time between the two commands taking
-                effect (midpoints of their round trips, as the host saw them) and E."""
-                before = robot.time
-                robot.set_speeds(speed, speed)
-                on = (before + robot.time) / 2
-                robot.advance(t / 2)
-                measured = robot.read_speeds()
-                robot.advance(max(0.0, on + t - robot.time))
-                before = robot.time
-                robot.stop()
-                off = (before + robot.time) / 2
-                robot.advance(0.1)
-                return off - on, measured
-
-            ran, speed = timed(CHECK_SPEED)
-            fwd = robot.read_encoders()
-            ran_back, _ = timed(-CHECK_SPEED)
-            back = robot.read_encoders()
-            want = CHECK_SPEED * ran / 0.010  # pulses the counters should show
-            want_back = want - CHECK_SPEED * ran_back / 0.010
-            tol = 0.2 * want + 5  # 10 % motor noise, the round trips' share of the timing
-            ok = all(abs(v - want) <= tol for v in fwd) and all(abs(v - want_back) <= tol
-                                                                for v in back)
-            verdict("move", ok, f"1 cm forward: counters {fwd[0]},{fwd[1]} (expected "
-                                f"{want:.0f} +-{tol:.0f} for {ran:.3f} s at {CHECK_SPEED}), "
-                                f"back: {back[0]},{back[1]} (expected {want_back:.0f})")
-            ok = all(abs(v - CHECK_SPEED) <= 1 for v in speed)
-            verdict("speed", ok, f"measured (E) {speed[0]},{speed[1]} while commanded "
-                                 f"{CHECK_SPEED},{CHECK_SPEED}")
+            _check_at_rest(robot, verdict)
+            _check_moving(robot, verdict)
     finally:
         robot.close()
         link.close()
     log(f"preflight: {'all checks passed' if not failed else 'FAILED: ' + ', '.join(failed)}")
     return not failed
+
+
+def _check_at_rest(robot: KheperaRobot, verdict) -> None:
+    """The checks of a robot standing still: versions, IR, ambient light, encoders."""
+    bios, proto = robot.versions()
+    verdict("versions", True, f"BIOS {bios}, protocol {proto}")
+    prox = [robot.read_proximity() for _ in range(3)]
+    top = np.max(prox, axis=0)
+    hot = [i for i, v in enumerate(top) if v >= 1000]
+    verdict("IR", None if hot else True,
+            f"proximity {' '.join(str(int(v)) for v in prox[-1])}"
+            + (f"; sensors {hot} saturated (something touching, or faulty)" if hot else ""))
+    amb = robot.read_ambient()
+    dark = [i for i, v in enumerate(amb) if v < 50]
+    verdict("ambient", None if dark else True,
+            f"ambient {' '.join(str(int(v)) for v in amb)}"
+            + (f"; sensors {dark} see a very bright light" if dark else ""))
+    robot.reset_encoders(0, 0)
+    enc0 = robot.read_encoders()
+    robot.advance(0.2)
+    enc1 = robot.read_encoders()
+    ok = enc0 == (0, 0) and enc1 == enc0
+    verdict("encoders", ok, f"set to 0,0 -> {enc0[0]},{enc0[1]}; after 0.2 s at rest "
+                            f"{enc1[0]},{enc1[1]}")
+
+
+def _check_moving(robot: KheperaRobot, verdict) -> None:
+    """1 cm forward and back at CHECK_SPEED: the encoder counts and the measured speeds."""
+    t = CHECK_PULSES * 0.010 / CHECK_SPEED  # s of robot time for 1 cm
+    ran, speed = _timed_run(robot, CHECK_SPEED, t)
+    fwd = robot.read_encoders()
+    ran_back, _ = _timed_run(robot, -CHECK_SPEED, t)
+    back = robot.read_encoders()
+    want = CHECK_SPEED * ran / 0.010  # pulses the counters should show
+    want_back = want - CHECK_SPEED * ran_back / 0.010
+    tol = 0.2 * want + 5  # 10 % motor noise, the round trips' share of the timing
+    ok = all(abs(v - want) <= tol for v in fwd) and all(abs(v - want_back) <= tol
+                                                        for v in back)
+    verdict("move", ok, f"1 cm forward: counters {fwd[0]},{fwd[1]} (expected "
+                        f"{want:.0f} +-{tol:.0f} for {ran:.3f} s at {CHECK_SPEED}), "
+                        f"back: {back[0]},{back[1]} (expected {want_back:.0f})")
+    ok = all(abs(v - CHECK_SPEED) <= 1 for v in speed)
+    verdict("speed", ok, f"measured (E) {speed[0]},{speed[1]} while commanded "
+                         f"{CHECK_SPEED},{CHECK_SPEED}")
+
+
+def _timed_run(robot: KheperaRobot, speed: int, t: float) -> tuple[float, tuple[int, int]]:
+    """Run at ``speed`` for ``t`` s of robot time; the robot time between the two commands
+    taking effect (midpoints of their round trips, as the host saw them) and E."""
+    before = robot.time
+    robot.set_speeds(speed, speed)
+    on = (before + robot.time) / 2
+    robot.advance(t / 2)
+    measured = robot.read_speeds()
+    robot.advance(max(0.0, on + t - robot.time))
+    before = robot.time
+    robot.stop()
+    off = (before + robot.time) / 2
+    robot.advance(0.1)
+    return off - on, measured
 
 
 def run(args, log=print) -> dict:
