@@ -259,6 +259,45 @@ def _probability(text: str) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    log = None
+    try:
+        check_seed(args.seed)
+        Simulation = _import_simulation()
+        params = parse_overrides(args.robot)
+        sim = Simulation(world=args.world, physics=args.physics, params=params, seed=args.seed)
+        log = open(args.log, "a") if args.log else None  # noqa: SIM115
+        emu = Emulator(sim.robot, baud=args.baud, speedup=args.speedup, seed=args.seed,
+                       drop=args.drop, garble=args.garble, stray=args.stray,
+                       silent_after=args.silent_after, banner=args.banner, log=log,
+                       lenient=args.lenient)
+    except (ValueError, OSError) as exc:
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    _handle_signals(emu)
+    sys.setswitchinterval(5e-4)  # the clock thread must not hold a transport back for 5 ms
+    if args.pty:
+        transport, kwargs = "pty", {}
+    else:
+        host, port = args.listen or ("127.0.0.1", 0)
+        transport, kwargs = "tcp", {"host": host, "port": port}
+    try:
+        thread = emu.start(transport, **kwargs)
+        print(emu.url, flush=True)
+        while thread.is_alive() and not emu.stopped:
+            thread.join(0.1)
+    except OSError as exc:
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    finally:
+        emu.close()  # the clock thread stops before the simulation goes away
+        sim.close()
+        if log is not None:
+            log.close()
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m hil.emulator", description=__doc__.split("\n")[0])
     where = ap.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal")
@@ -285,21 +324,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log", default=None, help="append every received command line to FILE")
     ap.add_argument("--robot", action="append", default=[], metavar="KEY=VALUE",
                     help="robot parameter override (khepera.params.RobotParams)")
-    args = ap.parse_args(argv)
-    log = None
-    try:
-        check_seed(args.seed)
-        Simulation = _import_simulation()
-        params = parse_overrides(args.robot)
-        sim = Simulation(world=args.world, physics=args.physics, params=params, seed=args.seed)
-        log = open(args.log, "a") if args.log else None  # noqa: SIM115
-        emu = Emulator(sim.robot, baud=args.baud, speedup=args.speedup, seed=args.seed,
-                       drop=args.drop, garble=args.garble, stray=args.stray,
-                       silent_after=args.silent_after, banner=args.banner, log=log,
-                       lenient=args.lenient)
-    except (ValueError, OSError) as exc:
-        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
+    return ap
+
+
+def _handle_signals(emu: Emulator) -> None:
+    """SIGTERM and SIGINT stop the emulator, SIGHUP is the reset button."""
 
     def on_signal(signum, frame):
         emu.stop()
@@ -307,26 +336,6 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGHUP, lambda signum, frame: emu.reset())  # the reset button
-    sys.setswitchinterval(5e-4)  # the clock thread must not hold a transport back for 5 ms
-    if args.pty:
-        transport, kwargs = "pty", {}
-    else:
-        host, port = args.listen or ("127.0.0.1", 0)
-        transport, kwargs = "tcp", {"host": host, "port": port}
-    try:
-        thread = emu.start(transport, **kwargs)
-        print(emu.url, flush=True)
-        while thread.is_alive() and not emu.stopped:
-            thread.join(0.1)
-    except OSError as exc:
-        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
-    finally:
-        emu.close()  # the clock thread stops before the simulation goes away
-        sim.close()
-        if log is not None:
-            log.close()
-    return 0
 
 
 if __name__ == "__main__":
