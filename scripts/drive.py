@@ -51,18 +51,7 @@ def parse_cmd(text: str) -> tuple[int, int, float]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--world", default="open", help="open, arena or a world .toml file")
-    ap.add_argument("--physics", default="kinematic", help="kinematic or dynamic")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--robot", action="append", default=[], metavar="KEY=VALUE",
-                    help="robot parameter override, repeatable (e.g. wheel_gain_left=0.7)")
-    ap.add_argument("--pattern", default="square", choices=sorted(PATTERNS))
-    ap.add_argument("--cmd", action="append", default=[], metavar="L,R,SECONDS",
-                    help="a wheel command [units] and its duration; replaces --pattern")
-    ap.add_argument("--out", default="out/drive", help="output directory")
-    ap.add_argument("--gui", action="store_true", help="PyBullet GUI if a display exists")
-    args = ap.parse_args(argv)
+    args = _parser().parse_args(argv)
     try:
         check_seed(args.seed)
         params = parse_overrides(args.robot)
@@ -73,39 +62,11 @@ def main(argv=None) -> int:
             check_speed(right, params.speed_limit, "right speed")
         out = Path(args.out)
         with Simulation(args.world, physics, params=params, seed=args.seed, gui=args.gui) as sim:
-            robot = sim.robot
-            x0, y0, th0 = robot.pose
-            odo = np.array([x0, y0, th0])  # nominal-robot odometry, started at the true pose
-            traj = [robot.pose[:2]]
-            rows = []
             print(f"world {sim.world.name}, physics {physics.value}, seed {args.seed}")
-            print(f"{'cmd':>14} {'odometry x, y, theta':>27} {'true x, y, theta':>27} "
-                  f"{'error mm':>9}")
-            for left, right, secs in cmds:
-                e0 = robot.read_encoders()
-                robot.set_speeds(left, right)
-                # advance in 0.128 s slices so the trajectory is drawn smoothly
-                n = max(1, int(round(secs / 0.128)))
-                for _ in range(n):
-                    robot.advance(secs / n)
-                    traj.append(robot.pose[:2])
-                e1 = robot.read_encoders()
-                dx, dy, dth = odometry(e1[0] - e0[0], e1[1] - e0[1], ENCODER_RESOLUTION,
-                                       NOMINAL_AXLE_LENGTH)
-                c, s = math.cos(odo[2]), math.sin(odo[2])
-                odo = np.array([odo[0] + c * dx - s * dy, odo[1] + s * dx + c * dy,
-                                wrap_angle(odo[2] + dth)])
-                x, y, th = robot.pose
-                err = 1000 * math.hypot(odo[0] - x, odo[1] - y)
-                print(f"{left:>4},{right:>4},{secs:>5.2f} "
-                      f"{odo[0]:>9.4f}{odo[1]:>9.4f}{odo[2]:>9.3f} "
-                      f"{x:>9.4f}{y:>9.4f}{wrap_angle(th):>9.3f} {err:>9.1f}")
-                rows.append({"cmd": [left, right, secs], "odometry": odo.tolist(),
-                             "true": [x, y, wrap_angle(th)], "encoders": list(e1),
-                             "blocked": robot.blocked})
-            robot.stop()
+            rows, traj = _drive(sim.robot, cmds)
+            sim.robot.stop()
             png = sim.snapshot_png(out / "drive.png")
-            save_map(out / "drive_map.png", sim.world, robots=[robot.pose],
+            save_map(out / "drive_map.png", sim.world, robots=[sim.robot.pose],
                      movers=[m.pose for m in sim.movers],
                      trajectories=[np.array(traj)], labels=["learner"],
                      title=f"{sim.world.name}, {physics.value}")
@@ -118,6 +79,60 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--world", default="open", help="open, arena or a world .toml file")
+    ap.add_argument("--physics", default="kinematic", help="kinematic or dynamic")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--robot", action="append", default=[], metavar="KEY=VALUE",
+                    help="robot parameter override, repeatable (e.g. wheel_gain_left=0.7)")
+    ap.add_argument("--pattern", default="square", choices=sorted(PATTERNS))
+    ap.add_argument("--cmd", action="append", default=[], metavar="L,R,SECONDS",
+                    help="a wheel command [units] and its duration; replaces --pattern")
+    ap.add_argument("--out", default="out/drive", help="output directory")
+    ap.add_argument("--gui", action="store_true", help="PyBullet GUI if a display exists")
+    return ap
+
+
+def _drive(robot, cmds: list[tuple[int, int, float]]) -> tuple[list[dict], list]:
+    """Run the commands, printing per command the nominal robot's odometry (started at the
+    true pose) beside the true pose; returns the rows of drive.json and the path [m]."""
+    x0, y0, th0 = robot.pose
+    odo = np.array([x0, y0, th0])
+    traj = [robot.pose[:2]]
+    rows = []
+    print(f"{'cmd':>14} {'odometry x, y, theta':>27} {'true x, y, theta':>27} "
+          f"{'error mm':>9}")
+    for left, right, secs in cmds:
+        e0 = robot.read_encoders()
+        robot.set_speeds(left, right)
+        # advance in 0.128 s slices so the trajectory is drawn smoothly
+        n = max(1, int(round(secs / 0.128)))
+        for _ in range(n):
+            robot.advance(secs / n)
+            traj.append(robot.pose[:2])
+        e1 = robot.read_encoders()
+        odo = _odometry_step(odo, e0, e1)
+        x, y, th = robot.pose
+        err = 1000 * math.hypot(odo[0] - x, odo[1] - y)
+        print(f"{left:>4},{right:>4},{secs:>5.2f} "
+              f"{odo[0]:>9.4f}{odo[1]:>9.4f}{odo[2]:>9.3f} "
+              f"{x:>9.4f}{y:>9.4f}{wrap_angle(th):>9.3f} {err:>9.1f}")
+        rows.append({"cmd": [left, right, secs], "odometry": odo.tolist(),
+                     "true": [x, y, wrap_angle(th)], "encoders": list(e1),
+                     "blocked": robot.blocked})
+    return rows, traj
+
+
+def _odometry_step(odo: np.ndarray, e0, e1) -> np.ndarray:
+    """The nominal robot's pose [m, m, rad] ``odo`` moved by the encoder counts e0 -> e1."""
+    dx, dy, dth = odometry(e1[0] - e0[0], e1[1] - e0[1], ENCODER_RESOLUTION,
+                           NOMINAL_AXLE_LENGTH)
+    c, s = math.cos(odo[2]), math.sin(odo[2])
+    return np.array([odo[0] + c * dx - s * dy, odo[1] + s * dx + c * dy,
+                     wrap_angle(odo[2] + dth)])
 
 
 if __name__ == "__main__":
