@@ -56,16 +56,21 @@ def _train(V, X, Y, sigmas, lls, snapshots=(), init="small"):
 
 
 def part_a(V, X, Y, out: Path) -> dict:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from learning.batch import exp_schedule
-
     # ideal gap: half a cell of a regular X x Y quantiser of the rectangle
     ideal = {"d_min_m": D_MAX / X / 2, "d_max_m": D_MAX / X / 2,
              "a_min_rad": (A_MAX - A_MIN) / Y / 2, "a_max_rad": (A_MAX - A_MIN) / Y / 2}
+    fixed = _fixed_sigma_gaps(V, X, Y)
+    schedule = _schedule_figure(V, X, Y, out / "lls_lattice.png")
+    _gaps_figure(fixed, ideal, out / "lls_gaps.png")
+    return {"rectangle": {"d": [0.0, D_MAX], "a": [A_MIN, A_MAX]}, "lattice": [X, Y],
+            "winner": {"K": X * Y, "b": B, "g": G}, "init_fixed_sigma": "su",
+            "samples": len(V), "iterations_fixed_sigma": 40, "gaps_fixed_sigma": fixed,
+            "gaps_after_schedule_0.8_to_0.1345_50it": schedule, "ideal_half_cell": ideal}
+
+
+def _fixed_sigma_gaps(V, X, Y) -> dict:
+    """Per fixed sigma, the edge gaps after 40 iterations from Su's initialisation, NW and
+    LLS, and their ratio."""
     fixed = {}
     for sigma in (0.5, 1.0, 2.0):
         row = {}
@@ -75,7 +80,19 @@ def part_a(V, X, Y, out: Path) -> dict:
         row["ratio_nw_over_lls"] = {k: row["nw"][k] / max(abs(row["lls"][k]), 1e-12)
                                     for k in row["nw"]}
         fixed[str(sigma)] = row
-    # lattice over iterations, decaying schedule (thesis 5.5: 0.8 -> 0.1345 over 50 it.)
+    return fixed
+
+
+def _schedule_figure(V, X, Y, path: Path) -> dict:
+    """The lattice over the iterations of the decaying schedule (thesis 5.5: 0.8 -> 0.1345
+    over 50 iterations), NW above LLS, to ``path``; returns the final edge gaps of each."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from learning.batch import exp_schedule
+
     sig = exp_schedule(0.8, 0.1345, 50)
     shots = (0, 1, 3, 10, 25, 50)
     fig, axes = plt.subplots(2, len(shots), figsize=(2.7 * len(shots), 5.6), squeeze=False)
@@ -85,15 +102,7 @@ def part_a(V, X, Y, out: Path) -> dict:
         schedule["lls" if lls else "nw"] = _edges(w, X, Y)
         for col, it in enumerate(shots):
             ax = axes[row, col]
-            g = snaps[it].reshape(X, Y, 2)
-            ax.add_patch(plt.Rectangle((0, A_MIN), D_MAX, A_MAX - A_MIN, fill=False, ec="0.5",
-                                       ls="--"))
-            for i in range(X):
-                ax.plot(g[i, :, 0], g[i, :, 1], color="C0" if lls else "C1", lw=0.6)
-            for j in range(Y):
-                ax.plot(g[:, j, 0], g[:, j, 1], color="C0" if lls else "C1", lw=0.6)
-            ax.set_xlim(-0.01, D_MAX + 0.01)
-            ax.set_ylim(A_MIN - 0.2, A_MAX + 0.2)
+            _lattice_panel(ax, snaps[it].reshape(X, Y, 2), "C0" if lls else "C1")
             ax.set_title(f"{name}, it. {it}" + (f", sigma {sig[it - 1]:.2f}" if it else ""),
                          fontsize=8)
             ax.tick_params(labelsize=7)
@@ -104,9 +113,33 @@ def part_a(V, X, Y, out: Path) -> dict:
     fig.suptitle("batch map on samples uniform in the dashed rectangle (cf. thesis Figs. 18-24 "
                  "vs 32-37)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / "lls_lattice.png", dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
-    # gaps against sigma
+    return schedule
+
+
+def _lattice_panel(ax, g: np.ndarray, color: str) -> None:
+    """The lattice ``g`` (X, Y, 2) in the (d, a) plane over the dashed data rectangle."""
+    import matplotlib.pyplot as plt
+
+    X, Y = g.shape[:2]
+    ax.add_patch(plt.Rectangle((0, A_MIN), D_MAX, A_MAX - A_MIN, fill=False, ec="0.5",
+                               ls="--"))
+    for i in range(X):
+        ax.plot(g[i, :, 0], g[i, :, 1], color=color, lw=0.6)
+    for j in range(Y):
+        ax.plot(g[:, j, 0], g[:, j, 1], color=color, lw=0.6)
+    ax.set_xlim(-0.01, D_MAX + 0.01)
+    ax.set_ylim(A_MIN - 0.2, A_MAX + 0.2)
+
+
+def _gaps_figure(fixed: dict, ideal: dict, path: Path) -> None:
+    """The mean gap to the d edges and to the a edges against the fixed sigma, NW and LLS."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
     s_list = [float(s) for s in fixed]
     for ax, keys, unit in ((axes[0], ("d_min_m", "d_max_m"), "m"),
@@ -120,12 +153,8 @@ def part_a(V, X, Y, out: Path) -> dict:
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "lls_gaps.png", dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
-    return {"rectangle": {"d": [0.0, D_MAX], "a": [A_MIN, A_MAX]}, "lattice": [X, Y],
-            "winner": {"K": X * Y, "b": B, "g": G}, "init_fixed_sigma": "su",
-            "samples": len(V), "iterations_fixed_sigma": 40, "gaps_fixed_sigma": fixed,
-            "gaps_after_schedule_0.8_to_0.1345_50it": schedule, "ideal_half_cell": ideal}
 
 
 def part_b(rng, out: Path, n_neurons: int = 20, sigma: float = 2.0) -> dict:
