@@ -199,49 +199,15 @@ def plot_sweep(spec: SweepSpec, rows: list[dict], out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    params = list(spec.grid)
     paths = []
-    for p in params:
+    for p in spec.grid:
         values = spec.grid[p]
         xs = numeric(values)
         pos = {v: (xs[i] if xs else i) for i, v in enumerate(values)}
-        others = [q for q in params if q != p]
-        combos = sorted({tuple(r[q] for q in others) for r in rows},
-                        key=lambda c: [spec.grid[q].index(v) for q, v in zip(others, c,
-                                                                             strict=True)])
         fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
         for ax, key, label in ((axes[0], "mpe_m", "MPE [m]"),
                                (axes[1], "msd_steps_per_m", "MSD [steps / m]")):
-            if len(combos) <= 6:
-                for k, combo in enumerate(combos):
-                    x, y, e = [], [], []
-                    for v in values:
-                        ys = [r[key] for r in rows if r[p] == v
-                              and tuple(r[q] for q in others) == combo]
-                        if ys:
-                            x.append(pos[v])
-                            y.append(np.mean(ys))
-                            e.append(np.std(ys))
-                    name = ", ".join(f"{q}={c}" for q, c in zip(others, combo, strict=True))
-                    ax.errorbar(x, y, yerr=e, fmt="o-", ms=4, capsize=3, color=f"C{k}",
-                                label=name or f"mean ± std over {spec.seeds} runs")
-                    for v in values:  # every run as a dot
-                        ys = [r[key] for r in rows if r[p] == v
-                              and tuple(r[q] for q in others) == combo]
-                        ax.plot([pos[v]] * len(ys), ys, ".", color=f"C{k}", alpha=0.35)
-            else:
-                x, med, lo, hi = [], [], [], []
-                for v in values:
-                    ys = [r[key] for r in rows if r[p] == v]
-                    if ys:
-                        x.append(pos[v])
-                        q25, q50, q75 = np.percentile(ys, [25, 50, 75])
-                        med.append(q50)
-                        lo.append(q25)
-                        hi.append(q75)
-                ax.plot(x, med, "o-", color="C0", label=f"median over the other parameters "
-                                                        f"and {spec.seeds} runs")
-                ax.fill_between(x, lo, hi, color="C0", alpha=0.2, label="interquartile range")
+            _plot_against(ax, spec, rows, p, key, pos)
             th = spec.case.thesis or {}
             if key in th:
                 ax.axhline(th[key], ls="--", color="C3", lw=1, label=f"thesis {th[key]:g}")
@@ -263,6 +229,41 @@ def plot_sweep(spec: SweepSpec, rows: list[dict], out: Path) -> list[Path]:
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+def _plot_against(ax, spec: SweepSpec, rows: list[dict], p: str, key: str, pos: dict) -> None:
+    """``key`` against parameter ``p`` (at x positions ``pos``): a line (mean ± std, every run
+    a dot) per combination of the other parameters, or with more than six combinations the
+    median and interquartile band over all of them."""
+    values = spec.grid[p]
+    others = [q for q in spec.grid if q != p]
+    combos = sorted({tuple(r[q] for q in others) for r in rows},
+                    key=lambda c: [spec.grid[q].index(v) for q, v in zip(others, c, strict=True)])
+    if len(combos) > 6:
+        x, med, lo, hi = [], [], [], []
+        for v in values:
+            ys = [r[key] for r in rows if r[p] == v]
+            if ys:
+                x.append(pos[v])
+                q25, q50, q75 = np.percentile(ys, [25, 50, 75])
+                med.append(q50)
+                lo.append(q25)
+                hi.append(q75)
+        ax.plot(x, med, "o-", color="C0", label=f"median over the other parameters "
+                                                f"and {spec.seeds} runs")
+        ax.fill_between(x, lo, hi, color="C0", alpha=0.2, label="interquartile range")
+        return
+    for k, combo in enumerate(combos):
+        runs = {v: [r[key] for r in rows if r[p] == v and tuple(r[q] for q in others) == combo]
+                for v in values}
+        x = [pos[v] for v in values if runs[v]]
+        y = [np.mean(runs[v]) for v in values if runs[v]]
+        e = [np.std(runs[v]) for v in values if runs[v]]
+        name = ", ".join(f"{q}={c}" for q, c in zip(others, combo, strict=True))
+        ax.errorbar(x, y, yerr=e, fmt="o-", ms=4, capsize=3, color=f"C{k}",
+                    label=name or f"mean ± std over {spec.seeds} runs")
+        for v in values:  # every run as a dot
+            ax.plot([pos[v]] * len(runs[v]), runs[v], ".", color=f"C{k}", alpha=0.35)
 
 
 def main(argv: list[str] | None = None) -> int:
