@@ -483,42 +483,46 @@ def run(args, log=print) -> dict:
             bios, proto = robot.versions()
             parameters.update(bios=bios, protocol=proto)
             if args.babble is not None:
-                n = run_babble(robot, sensors, args.babble, args.babble_out, args.t, args.seed,
-                               som.params.cmin, som.params.cmax, parameters)
-                result["babble"] = {"samples": n, "file": args.babble_out}
-                log(f"babbling: {n} samples written to {args.babble_out}")
+                result["babble"] = _babble_session(robot, sensors, som, args, parameters, log)
             elif args.learn is not None:
-                from learning.fusion import Fusion
-
-                fuse = None
-                if args.avoid > 0:
-                    fuse = Fusion(cmin=som.params.cmin, cmax=som.params.cmax, gain=args.avoid)
-                from learning.onestep import with_learning_params
-
-                som = with_learning_params(som, args.set)
-                parameters.update(avoid_gain=args.avoid, set=args.set)
-                result["learn"] = run_learn(
-                    robot, sensors, som, args.learn, args.t, args.seed, args.checkpoint,
-                    args.checkpoint_every, args.radius, args.cap, parameters, log=log,
-                    fuse=fuse)
-                le = result["learn"]
-                log(f"learning: {le['steps']} steps, {le['learned']} samples learned, "
-                    f"{le['targets_reached']} targets reached, reflex active in "
-                    f"{le['reflex_steps']} steps")
+                result["learn"] = _learn_session(robot, sensors, som, args, parameters, log)
             else:
-                rows = []
-                for d, a in points:
-                    rows.append(run_target(robot, sensors, controller, d, a, args.t,
-                                           args.feedback, args.settle))
-                result["rows"] = rows
-                result["groups"] = group_means(rows)
-                log(format_table(rows, result["groups"]))
+                result["rows"] = [run_target(robot, sensors, controller, d, a, args.t,
+                                             args.feedback, args.settle) for d, a in points]
+                result["groups"] = group_means(result["rows"])
+                log(format_table(result["rows"], result["groups"]))
     finally:
         robot.close()
         link.close()
     if args.out and ("rows" in result or Path(args.out).suffix.lower() == ".json"):
         write_result(args.out, result)  # CSV holds the one-step table only
     return result
+
+
+def _babble_session(robot, sensors, som, args, parameters: dict, log) -> dict:
+    """--babble N: N babbling samples written to --babble-out."""
+    n = run_babble(robot, sensors, args.babble, args.babble_out, args.t, args.seed,
+                   som.params.cmin, som.params.cmax, parameters)
+    log(f"babbling: {n} samples written to {args.babble_out}")
+    return {"samples": n, "file": args.babble_out}
+
+
+def _learn_session(robot, sensors, som, args, parameters: dict, log) -> dict:
+    """--learn N: N steps of online learning (with --set, and avoidance if --avoid > 0)."""
+    from learning.fusion import Fusion
+    from learning.onestep import with_learning_params
+
+    fuse = None
+    if args.avoid > 0:
+        fuse = Fusion(cmin=som.params.cmin, cmax=som.params.cmax, gain=args.avoid)
+    som = with_learning_params(som, args.set)
+    parameters.update(avoid_gain=args.avoid, set=args.set)
+    le = run_learn(robot, sensors, som, args.learn, args.t, args.seed, args.checkpoint,
+                   args.checkpoint_every, args.radius, args.cap, parameters, log=log, fuse=fuse)
+    log(f"learning: {le['steps']} steps, {le['learned']} samples learned, "
+        f"{le['targets_reached']} targets reached, reflex active in "
+        f"{le['reflex_steps']} steps")
+    return le
 
 
 def main(argv: list[str] | None = None) -> int:
