@@ -229,11 +229,34 @@ def plot_map(world: World, ax=None, robots=(), trajectories=(), labels=(), exten
         extent: (xmin, xmax, ymin, ymax) [m]; default the world, or the data in open space.
     """
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle, Polygon, Rectangle
 
     if ax is None:
         _, ax = plt.subplots(figsize=(6, 6))
     ax.set_facecolor(FLOOR_RGBA)
+    _draw_statics(ax, world)
+    for poses, color in ((robots, "tab:blue"), (movers, "tab:red")):
+        for x, y, th in poses:
+            _draw_robot(ax, x, y, th, color)
+    labels = list(labels)
+    pts = _draw_trajectories(ax, trajectories, labels)
+    if extent is None:
+        extent = view_extent(world) if world.bounds is not None else _data_extent(pts, robots)
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    if title:
+        ax.set_title(title)
+    if any(i < len(labels) for i in range(len(pts))):
+        ax.legend(loc="upper right", fontsize="small")
+    return ax
+
+
+def _draw_statics(ax, world: World) -> None:
+    """The walls and the obstacles' outlines (boxes as rotated rectangles)."""
+    from matplotlib.patches import Circle, Polygon, Rectangle
+
     if world.bounds is not None:
         for (hx, hy, _), (x, y, _) in wall_boxes(world.bounds):
             ax.add_patch(Rectangle((x - hx, y - hy), 2 * hx, 2 * hy, color=WALL_RGBA))
@@ -247,12 +270,19 @@ def plot_map(world: World, ax=None, robots=(), trajectories=(), labels=(), exten
         else:
             color = PILLAR_RGBA if ob.kind == "cylinder" else SPHERE_RGBA
             ax.add_patch(Circle(ob.position, ob.radius, color=color))
-    for poses, color in ((robots, "tab:blue"), (movers, "tab:red")):
-        for x, y, th in poses:
-            ax.add_patch(Circle((x, y), ROBOT_RADIUS, fill=False, lw=1.5, color=color))
-            ax.plot([x, x + ROBOT_RADIUS * math.cos(th)], [y, y + ROBOT_RADIUS * math.sin(th)],
-                    color=color, lw=1.5)
-    labels = list(labels)
+
+
+def _draw_robot(ax, x: float, y: float, th: float, color: str) -> None:
+    """A robot at (x, y) [m] heading th [rad]: its outline and a heading line."""
+    from matplotlib.patches import Circle
+
+    ax.add_patch(Circle((x, y), ROBOT_RADIUS, fill=False, lw=1.5, color=color))
+    ax.plot([x, x + ROBOT_RADIUS * math.cos(th)], [y, y + ROBOT_RADIUS * math.sin(th)],
+            color=color, lw=1.5)
+
+
+def _draw_trajectories(ax, trajectories, labels: list) -> list[np.ndarray]:
+    """Each non-empty trajectory as a line, its first point marked; returns them as arrays."""
     pts = []
     for i, tr in enumerate(trajectories):
         tr = np.asarray(tr, dtype=float).reshape(-1, 2)
@@ -261,26 +291,17 @@ def plot_map(world: World, ax=None, robots=(), trajectories=(), labels=(), exten
         pts.append(tr)
         line, = ax.plot(tr[:, 0], tr[:, 1], lw=1.0, label=labels[i] if i < len(labels) else None)
         ax.plot(tr[0, 0], tr[0, 1], "o", ms=3, color=line.get_color())
-    if extent is None:
-        if world.bounds is not None:
-            extent = view_extent(world)
-        else:
-            allp = np.concatenate(pts + [np.asarray([r[:2] for r in robots]).reshape(-1, 2),
-                                         np.zeros((1, 2))])
-            lo, hi = allp.min(axis=0) - 0.1, allp.max(axis=0) + 0.1
-            half = max(hi - lo) / 2
-            c = (lo + hi) / 2
-            extent = (c[0] - half, c[0] + half, c[1] - half, c[1] + half)
-    ax.set_xlim(extent[0], extent[1])
-    ax.set_ylim(extent[2], extent[3])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    if title:
-        ax.set_title(title)
-    if any(i < len(labels) for i in range(len(pts))):
-        ax.legend(loc="upper right", fontsize="small")
-    return ax
+    return pts
+
+
+def _data_extent(pts: list[np.ndarray], robots) -> tuple[float, float, float, float]:
+    """A square around the trajectories, the robots and the origin, 0.1 m beyond them."""
+    allp = np.concatenate(pts + [np.asarray([r[:2] for r in robots]).reshape(-1, 2),
+                                 np.zeros((1, 2))])
+    lo, hi = allp.min(axis=0) - 0.1, allp.max(axis=0) + 0.1
+    half = max(hi - lo) / 2
+    c = (lo + hi) / 2
+    return (c[0] - half, c[0] + half, c[1] - half, c[1] + half)
 
 
 def save_map(path: str | Path, world: World, **kwargs) -> Path:
