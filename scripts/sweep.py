@@ -107,22 +107,14 @@ def run_tune(spec: SweepSpec, out: Path, jobs: int | None, address: str | None,
     """Run (or resume) the Tune search; return one row per finished trial."""
     try:
         import ray
-        from ray import tune
+        from ray import tune  # noqa: F401 - checked here, used by _tuner
     except ImportError:
         raise ValueError('sweep.py needs Ray Tune: pip install -e ".[ray]"') from None
-    import logging
-
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
     storage = (out / "tune").resolve()
     if fresh and storage.exists():
         shutil.rmtree(storage)
-    kw: dict = dict(logging_level=logging.WARNING, log_to_driver=False)
-    if address:  # an existing cluster: no options that only a new one takes
-        ray.init(address=address, **kw)
-    else:
-        kw["include_dashboard"] = False
-        os.environ.pop("RAY_ADDRESS", None)
-        ray.init(address="local", num_cpus=jobs or os.cpu_count() or 1, **kw)
+    _start_ray(ray, jobs, address)
     # SIGTERM as Ctrl-C: Tune stops the trials and keeps its state (ray.init's own handler
     # would abort the driver)
     signal.signal(signal.SIGTERM, lambda signum, frame: os.kill(os.getpid(), signal.SIGINT))
@@ -135,41 +127,63 @@ def run_tune(spec: SweepSpec, out: Path, jobs: int | None, address: str | None,
             watcher = threading.Thread(target=_watch, args=(path, n_trials, spec.case_name, stop),
                                        daemon=True)
             watcher.start()
-        param_space = {f"{PARAM_PREFIX}{k}": tune.grid_search(v) for k, v in spec.grid.items()}
-        param_space["run"] = tune.grid_search(list(range(spec.seeds)))
-        trainable = tune.with_resources(tune.with_parameters(_trainable, spec=spec), {"cpu": 1})
-        if tune.Tuner.can_restore(str(path)):
-            tuner = tune.Tuner.restore(str(path), trainable, resume_errored=True)
-        else:
-            tuner = tune.Tuner(
-                trainable, param_space=param_space,
-                tune_config=tune.TuneConfig(max_concurrent_trials=jobs or None, reuse_actors=True,
-                                            trial_name_creator=_trial_name,
-                                            trial_dirname_creator=_trial_name),
-                run_config=tune.RunConfig(name="sweep", storage_path=str(storage), verbose=0))
-        grid = tuner.fit()
+        grid = _tuner(spec, storage, path, jobs).fit()
         stop.set()
         if watcher is not None:
             watcher.join()
-        rows = []
-        for res in grid:
-            m = res.metrics or {}
-            if res.error is not None or "mpe_m" not in m:
-                continue
-            cfg = res.config
-            row = {k[len(PARAM_PREFIX):]: v for k, v in cfg.items()
-                   if k.startswith(PARAM_PREFIX)}
-            row["run"] = int(cfg["run"])
-            for key in ("step", "mpe_m", "msd_steps_per_m", "capped", "wall_time_s",
-                        "run_seed"):
-                row[key] = m[key]
-            row["curve"] = json.loads(m["curve"]) if isinstance(m["curve"], str) else m["curve"]
-            rows.append(row)
+        rows = _finished_rows(grid)
     finally:
         stop.set()
         ray.shutdown()
     order = {tuple(p.values()): i for i, p in enumerate(spec.points())}
     rows.sort(key=lambda r: (order[tuple(r[k] for k in spec.grid)], r["run"]))
+    return rows
+
+
+def _start_ray(ray, jobs: int | None, address: str | None) -> None:
+    """Join the cluster at ``address``, or start a local Ray of ``jobs`` CPUs (the cores)."""
+    import logging
+
+    kw: dict = dict(logging_level=logging.WARNING, log_to_driver=False)
+    if address:  # an existing cluster: no options that only a new one takes
+        ray.init(address=address, **kw)
+    else:
+        kw["include_dashboard"] = False
+        os.environ.pop("RAY_ADDRESS", None)
+        ray.init(address="local", num_cpus=jobs or os.cpu_count() or 1, **kw)
+
+
+def _tuner(spec: SweepSpec, storage: Path, path: Path, jobs: int | None):
+    """The Tuner of the grid (one CPU a trial), restored from ``path`` if it holds one."""
+    from ray import tune
+
+    param_space = {f"{PARAM_PREFIX}{k}": tune.grid_search(v) for k, v in spec.grid.items()}
+    param_space["run"] = tune.grid_search(list(range(spec.seeds)))
+    trainable = tune.with_resources(tune.with_parameters(_trainable, spec=spec), {"cpu": 1})
+    if tune.Tuner.can_restore(str(path)):
+        return tune.Tuner.restore(str(path), trainable, resume_errored=True)
+    return tune.Tuner(
+        trainable, param_space=param_space,
+        tune_config=tune.TuneConfig(max_concurrent_trials=jobs or None, reuse_actors=True,
+                                    trial_name_creator=_trial_name,
+                                    trial_dirname_creator=_trial_name),
+        run_config=tune.RunConfig(name="sweep", storage_path=str(storage), verbose=0))
+
+
+def _finished_rows(grid) -> list[dict]:
+    """One row per trial that finished: its point, run index and metrics."""
+    rows = []
+    for res in grid:
+        m = res.metrics or {}
+        if res.error is not None or "mpe_m" not in m:
+            continue
+        cfg = res.config
+        row = {k[len(PARAM_PREFIX):]: v for k, v in cfg.items() if k.startswith(PARAM_PREFIX)}
+        row["run"] = int(cfg["run"])
+        for key in ("step", "mpe_m", "msd_steps_per_m", "capped", "wall_time_s", "run_seed"):
+            row[key] = m[key]
+        row["curve"] = json.loads(m["curve"]) if isinstance(m["curve"], str) else m["curve"]
+        rows.append(row)
     return rows
 
 
@@ -267,6 +281,32 @@ def _plot_against(ax, spec: SweepSpec, rows: list[dict], p: str, key: str, pos: 
 
 
 def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.eval_every is None:
+        args.eval_every = max(1, args.steps // 4)
+    out = args.out or Path("runs") / f"sweep-{args.case}"
+    try:
+        spec = _prepare(args, argv, out)
+        t0 = time.perf_counter()
+        rows = run_tune(spec, out, args.jobs, args.address, args.fresh,
+                        not args.no_progress and sys.stderr.isatty())
+    except (ValueError, OSError) as exc:
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: Tune's state is kept in OUT/tune; run the same command to resume")
+        return 130
+    summary = write_tables(spec, rows, out)
+    plot_sweep(spec, rows, out)
+    n_all = len(spec.points()) * spec.seeds
+    print(f"sweep of {spec.case_name}: {len(rows)} of {n_all} trials finished in "
+          f"{time.perf_counter() - t0:.0f} s ({spec.steps} steps each)")
+    _print_summary(list(spec.grid), summary)
+    print(f"wrote {out / 'trials.csv'}, {out / 'summary.csv'}, {out}/sweep_*.png")
+    return 0 if len(rows) == n_all else 1
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--case", required=True, help="case name (reproduce.py --list)")
     ap.add_argument("--grid", action="append", default=[], metavar="PARAM=V1,V2,...",
@@ -286,41 +326,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--address", default=None, help="Ray cluster to join (default: local)")
     ap.add_argument("--fresh", action="store_true", help="discard Tune's state and start over")
     ap.add_argument("--no-progress", action="store_true")
-    args = ap.parse_args(argv)
-    if args.eval_every is None:
-        args.eval_every = max(1, args.steps // 4)
-    out = args.out or Path("runs") / f"sweep-{args.case}"
-    try:
-        if args.jobs is not None and args.jobs < 1:
-            raise ValueError("--jobs must be >= 1")
-        spec = build_spec(args)
-        desc = describe(spec, args)
-        out.mkdir(parents=True, exist_ok=True)
-        old = out / "sweep.json"
-        if old.exists() and not args.fresh:
-            prev = json.loads(old.read_text())
-            prev.pop("command", None)
-            if prev != desc:
-                raise ValueError(f"{out} holds a different sweep ({old}); use another --out "
-                                 "or --fresh")
-        desc["command"] = "python scripts/sweep.py " + " ".join(
-            sys.argv[1:] if argv is None else argv)
-        old.write_text(json.dumps(desc, indent=1))
-        t0 = time.perf_counter()
-        rows = run_tune(spec, out, args.jobs, args.address, args.fresh,
-                        not args.no_progress and sys.stderr.isatty())
-    except (ValueError, OSError) as exc:
-        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: Tune's state is kept in OUT/tune; run the same command to resume")
-        return 130
-    summary = write_tables(spec, rows, out)
-    plot_sweep(spec, rows, out)
-    n_all = len(spec.points()) * spec.seeds
-    params = list(spec.grid)
-    print(f"sweep of {spec.case_name}: {len(rows)} of {n_all} trials finished in "
-          f"{time.perf_counter() - t0:.0f} s ({spec.steps} steps each)")
+    return ap
+
+
+def _prepare(args, argv: list[str] | None, out: Path) -> SweepSpec:
+    """The checked sweep, and OUT/sweep.json (refused if OUT holds another sweep, unless
+    --fresh)."""
+    if args.jobs is not None and args.jobs < 1:
+        raise ValueError("--jobs must be >= 1")
+    spec = build_spec(args)
+    desc = describe(spec, args)
+    out.mkdir(parents=True, exist_ok=True)
+    old = out / "sweep.json"
+    if old.exists() and not args.fresh:
+        prev = json.loads(old.read_text())
+        prev.pop("command", None)
+        if prev != desc:
+            raise ValueError(f"{out} holds a different sweep ({old}); use another --out "
+                             "or --fresh")
+    desc["command"] = "python scripts/sweep.py " + " ".join(
+        sys.argv[1:] if argv is None else argv)
+    old.write_text(json.dumps(desc, indent=1))
+    return spec
+
+
+def _print_summary(params: list[str], summary: list[dict]) -> None:
     head = "".join(f"{p:>14}" for p in params)
     print(f"{head}{'runs':>5}{'MPE [m]':>10}{'+-':>8}{'median':>9}{'MSD':>8}{'+-':>7}"
           f"{'capped':>7}")
@@ -329,8 +359,6 @@ def main(argv: list[str] | None = None) -> int:
               + f"{r['runs']:>5}{r['mpe_m']:>10.4f}{r['mpe_m_std']:>8.4f}"
               f"{r['mpe_m_median']:>9.4f}{r['msd_steps_per_m']:>8.1f}"
               f"{r['msd_steps_per_m_std']:>7.1f}{r['capped']:>7}")
-    print(f"wrote {out / 'trials.csv'}, {out / 'summary.csv'}, {out}/sweep_*.png")
-    return 0 if len(rows) == n_all else 1
 
 
 if __name__ == "__main__":
