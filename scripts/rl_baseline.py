@@ -143,40 +143,10 @@ def run_sb3(name: str, args, write) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--algos", default="ppo,sac,som", help="comma-separated: ppo, sac, som")
-    ap.add_argument("--steps", type=int, default=300000, help="PPO environment steps")
-    ap.add_argument("--sac-steps", type=int, default=None, help="SAC steps (default --steps)")
-    ap.add_argument("--eval-every", type=int, default=10000)
-    ap.add_argument("--som-steps", type=int, default=20000)
-    ap.add_argument("--som-eval-every", type=int, default=1000)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--backend", default="kinematic", choices=("kinematic", "dynamic"))
-    ap.add_argument("--robot", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("--threads", type=int, default=1, help="torch threads")
-    ap.add_argument("--out", type=Path, default=Path("runs/rl"))
-    args = ap.parse_args(argv)
+    args = _parser().parse_args(argv)
     algos = [a.strip() for a in args.algos.split(",") if a.strip()]
     try:
-        bad = [a for a in algos if a not in ("ppo", "sac", "som")]
-        if bad or not algos:
-            raise ValueError(f"--algos {args.algos!r}: choose from ppo, sac, som")
-        for name in ("steps", "eval_every", "som_steps", "som_eval_every", "threads"):
-            if getattr(args, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
-        if args.sac_steps is None:
-            args.sac_steps = args.steps
-        from khepera.params import parse_overrides
-
-        parse_overrides(args.robot)
-        if any(a in ("ppo", "sac") for a in algos):
-            try:
-                import stable_baselines3  # noqa: F401
-                import torch
-            except ImportError:
-                raise ValueError('PPO and SAC need the [rl] extra: pip install -e ".[rl]"'
-                                 ) from None
-            torch.set_num_threads(args.threads)
+        _check(args, algos)
         args.out.mkdir(parents=True, exist_ok=True)
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -197,10 +167,57 @@ def main(argv: list[str] | None = None) -> int:
     for name in algos:
         curve = run_som(args, write) if name == "som" else run_sb3(name, args, write)
         write(name, curve)
+    _print_table(results["learners"])
+    print(f"wrote {path}")
+    return 0
 
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--algos", default="ppo,sac,som", help="comma-separated: ppo, sac, som")
+    ap.add_argument("--steps", type=int, default=300000, help="PPO environment steps")
+    ap.add_argument("--sac-steps", type=int, default=None, help="SAC steps (default --steps)")
+    ap.add_argument("--eval-every", type=int, default=10000)
+    ap.add_argument("--som-steps", type=int, default=20000)
+    ap.add_argument("--som-eval-every", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--backend", default="kinematic", choices=("kinematic", "dynamic"))
+    ap.add_argument("--robot", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--threads", type=int, default=1, help="torch threads")
+    ap.add_argument("--out", type=Path, default=Path("runs/rl"))
+    return ap
+
+
+def _check(args, algos: list[str]) -> None:
+    """One-line ValueErrors for bad arguments; --sac-steps defaults to --steps; PPO and SAC
+    need stable-baselines3 and torch (set to --threads threads)."""
+    bad = [a for a in algos if a not in ("ppo", "sac", "som")]
+    if bad or not algos:
+        raise ValueError(f"--algos {args.algos!r}: choose from ppo, sac, som")
+    for name in ("steps", "eval_every", "som_steps", "som_eval_every", "threads"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} must be >= 1")
+    if args.sac_steps is None:
+        args.sac_steps = args.steps
+    from khepera.params import parse_overrides
+
+    parse_overrides(args.robot)
+    if any(a in ("ppo", "sac") for a in algos):
+        try:
+            import stable_baselines3  # noqa: F401
+            import torch
+        except ImportError:
+            raise ValueError('PPO and SAC need the [rl] extra: pip install -e ".[rl]"'
+                             ) from None
+        torch.set_num_threads(args.threads)
+
+
+def _print_table(learners: dict) -> None:
+    """Per learner: the step (and wall time) at which it first met each target, and its last
+    evaluation."""
     print(f"\n{'learner':>7} {'to MSD<=12':>16} {'to MPE<=3mm':>16} {'to both':>16} "
           f"{'last: step':>10} {'MPE [m]':>8} {'MSD':>7}")
-    for name, rec in results["learners"].items():
+    for name, rec in learners.items():
         s = rec["summary"]
         cells = []
         for key in ("to_msd", "to_mpe", "to_both"):
@@ -211,8 +228,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name:>7} {cells[0]:>16} {cells[1]:>16} {cells[2]:>16} "
               f"{last.get('step', 0):>10} {last.get('mpe_m', float('nan')):>8.4f} "
               f"{last.get('msd_steps_per_m', float('nan')):>7.1f}")
-    print(f"wrote {path}")
-    return 0
 
 
 if __name__ == "__main__":
