@@ -58,13 +58,30 @@ def bench_case(env_id: str, kwargs: dict, steps: int, repeats: int, seed: int) -
     wrapped = gym.make(env_id, **kw)
     raw = gym.make(env_id, **kw).unwrapped
     bare_env = gym.make(env_id, **kw).unwrapped  # only its simulation is used
+    for e in (wrapped, raw):
+        e.reset(seed=seed)
+        e.reset(options={"max_steps": 10**9})
+    times = _time_blocks(bare_env, raw, wrapped, cmds, acts, repeats)
+    for e in (wrapped, raw, bare_env):
+        e.close()
+    med = {k: statistics.median(v) for k, v in times.items()}
+    return {"env_id": env_id, **kwargs, "steps_per_block": steps, "repeats": repeats,
+            **{f"{k}_us": v * 1e6 for k, v in med.items()},
+            "env_overhead_vs_bare": med["env"] / med["bare"] - 1.0,
+            "gym_make_overhead_vs_bare": med["gym.make"] / med["bare"] - 1.0,
+            "env_overhead_vs_drive": med["env"] / med["drive"] - 1.0}
+
+
+def _time_blocks(bare_env, raw, wrapped, cmds: list[tuple[int, int]], acts: list,
+                 repeats: int) -> dict[str, list[float]]:
+    """CPU time [s] per step of each loop over ``cmds`` (bare simulation step, drive alone;
+    ``acts``, the same as actions: the env, the env from gym.make), their blocks alternating
+    ``repeats`` times."""
+    steps = len(cmds)
     sim = bare_env.sim
     robot, sensors = sim.robot, sim.sensors
     arena = sim.bounds is not None
     t = bare_env.step_time
-    for e in (wrapped, raw):
-        e.reset(seed=seed)
-        e.reset(options={"max_steps": 10**9})
 
     def recentre(e) -> None:
         # keep the robot near the middle of the world between blocks (all loops alike)
@@ -105,14 +122,7 @@ def bench_case(env_id: str, kwargs: dict, steps: int, repeats: int, seed: int) -
         times["env"].append(run_env(raw))
         times["drive"].append(run_drive())
         times["gym.make"].append(run_env(wrapped))
-    for e in (wrapped, raw, bare_env):
-        e.close()
-    med = {k: statistics.median(v) for k, v in times.items()}
-    return {"env_id": env_id, **kwargs, "steps_per_block": steps, "repeats": repeats,
-            **{f"{k}_us": v * 1e6 for k, v in med.items()},
-            "env_overhead_vs_bare": med["env"] / med["bare"] - 1.0,
-            "gym_make_overhead_vs_bare": med["gym.make"] / med["bare"] - 1.0,
-            "env_overhead_vs_drive": med["env"] / med["drive"] - 1.0}
+    return times
 
 
 def main(argv: list[str] | None = None) -> int:
