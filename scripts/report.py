@@ -245,47 +245,70 @@ def bench_rows(path: Path) -> list[str]:
     name = path.name
     load_avg = data.get("load_avg_1min")
     note = f"load {load_avg:.1f}" if isinstance(load_avg, int | float) else ""
-    rows = []
-    if data.get("benchmark") == "learner_act_learn_step":
-        for k, v in data["results_us"].items():
-            rows.append((f"learner act + learn, {k}", f"{v:.1f} µs", f"<= {data['target_us']}"))
-    elif data.get("benchmark") == "hil_roundtrip":
-        for r in data["rows"]:
-            rows.append((f"SerCom {r['transport']} {r['baud'] or 'no delay'} {r['command']}",
-                         f"{r['overhead_mean_ms']:.3f} ms over wire (p95 "
-                         f"{r['overhead_p95_ms']:.3f})", f"<= {data['target_overhead_ms']} ms"))
-    elif data.get("benchmark") == "engines":
-        for r in data["rows"]:
-            rows.append((f"{r['engine']}: {r['runs']} runs of {data['case']} x {data['steps']} "
-                         f"steps, {data['jobs']} at a time", f"{r['wall_s']:.1f} s wall", ""))
-        for key, what in (("", "Ray started for the call"), ("_warm", "Ray already running")):
-            if f"overhead{key}_per_run_s" in data:
-                rows.append((f"Ray overhead per run, wall ({what})",
-                             f"{data[f'overhead{key}_per_run_s']:+.2f} s "
-                             f"({100 * data[f'overhead{key}_fraction']:+.1f} %)", "<= 5 %"))
-            if f"outside_overhead{key}_per_run_s" in data:
-                rows.append((f"Ray overhead per run, outside the runs ({what})",
-                             f"{data[f'outside_overhead{key}_per_run_s']:+.2f} s "
-                             f"({100 * data[f'outside_overhead{key}_fraction_of_run']:+.1f} % "
-                             "of a run)", "<= 5 %"))
+    kind = data.get("benchmark")
+    if kind in _BENCH_ROWS:
+        rows = _BENCH_ROWS[kind](data)
     elif "ours_s" in data:
-        rows.append((f"batch map + BGD, T = {data['samples']}, N = {data['neurons']}",
-                     f"{data['ours_s']:.3f} s", f"<= {data.get('target_s')} s"))
-        if "ratio" in data:
-            rows.append(("MiniSom train_batch_offline / ours", f"{data['ratio']:.1f}",
-                         f">= {data.get('ratio_target')}"))
+        rows = _batch_rows(data)
     elif any(k.endswith("_steps_per_s") for k in data):
-        for k, v in data.items():
-            if k.endswith("_steps_per_s") and not k.endswith("cpu_steps_per_s"):
-                case = k[: -len("_steps_per_s")]
-                rt = data.get(f"{case}_realtime_factor")
-                rows.append((f"simulator {case}", f"{v:,.0f} steps/s"
-                             + (f" ({rt:g}x real time)" if rt is not None else ""), ""))
+        rows = _sim_rows(data)
     else:
-        for k, v in data.items():
-            if isinstance(v, int | float) and not isinstance(v, bool):
-                rows.append((k, f"{v:g}", ""))
+        rows = [(k, f"{v:g}", "") for k, v in data.items()
+                if isinstance(v, int | float) and not isinstance(v, bool)]
     return [f"| {name} | {a} | {b} | {c} | {note} |" for a, b, c in rows]
+
+
+def _learner_rows(data: dict) -> list[tuple[str, str, str]]:
+    return [(f"learner act + learn, {k}", f"{v:.1f} µs", f"<= {data['target_us']}")
+            for k, v in data["results_us"].items()]
+
+
+def _hil_rows(data: dict) -> list[tuple[str, str, str]]:
+    return [(f"SerCom {r['transport']} {r['baud'] or 'no delay'} {r['command']}",
+             f"{r['overhead_mean_ms']:.3f} ms over wire (p95 {r['overhead_p95_ms']:.3f})",
+             f"<= {data['target_overhead_ms']} ms") for r in data["rows"]]
+
+
+def _engines_rows(data: dict) -> list[tuple[str, str, str]]:
+    rows = [(f"{r['engine']}: {r['runs']} runs of {data['case']} x {data['steps']} "
+             f"steps, {data['jobs']} at a time", f"{r['wall_s']:.1f} s wall", "")
+            for r in data["rows"]]
+    for key, what in (("", "Ray started for the call"), ("_warm", "Ray already running")):
+        if f"overhead{key}_per_run_s" in data:
+            rows.append((f"Ray overhead per run, wall ({what})",
+                         f"{data[f'overhead{key}_per_run_s']:+.2f} s "
+                         f"({100 * data[f'overhead{key}_fraction']:+.1f} %)", "<= 5 %"))
+        if f"outside_overhead{key}_per_run_s" in data:
+            rows.append((f"Ray overhead per run, outside the runs ({what})",
+                         f"{data[f'outside_overhead{key}_per_run_s']:+.2f} s "
+                         f"({100 * data[f'outside_overhead{key}_fraction_of_run']:+.1f} % "
+                         "of a run)", "<= 5 %"))
+    return rows
+
+
+def _batch_rows(data: dict) -> list[tuple[str, str, str]]:
+    rows = [(f"batch map + BGD, T = {data['samples']}, N = {data['neurons']}",
+             f"{data['ours_s']:.3f} s", f"<= {data.get('target_s')} s")]
+    if "ratio" in data:
+        rows.append(("MiniSom train_batch_offline / ours", f"{data['ratio']:.1f}",
+                     f">= {data.get('ratio_target')}"))
+    return rows
+
+
+def _sim_rows(data: dict) -> list[tuple[str, str, str]]:
+    rows = []
+    for k, v in data.items():
+        if k.endswith("_steps_per_s") and not k.endswith("cpu_steps_per_s"):
+            case = k[: -len("_steps_per_s")]
+            rt = data.get(f"{case}_realtime_factor")
+            rows.append((f"simulator {case}", f"{v:,.0f} steps/s"
+                         + (f" ({rt:g}x real time)" if rt is not None else ""), ""))
+    return rows
+
+
+# the benchmarks that name themselves (``"benchmark"`` in their JSON) -> their rows
+_BENCH_ROWS = {"learner_act_learn_step": _learner_rows, "hil_roundtrip": _hil_rows,
+               "engines": _engines_rows}
 
 
 def sweep_section(path: Path, figures: Path, page_dir: Path) -> list[str]:
