@@ -245,47 +245,70 @@ def bench_rows(path: Path) -> list[str]:
     name = path.name
     load_avg = data.get("load_avg_1min")
     note = f"load {load_avg:.1f}" if isinstance(load_avg, int | float) else ""
-    rows = []
-    if data.get("benchmark") == "learner_act_learn_step":
-        for k, v in data["results_us"].items():
-            rows.append((f"learner act + learn, {k}", f"{v:.1f} µs", f"<= {data['target_us']}"))
-    elif data.get("benchmark") == "hil_roundtrip":
-        for r in data["rows"]:
-            rows.append((f"SerCom {r['transport']} {r['baud'] or 'no delay'} {r['command']}",
-                         f"{r['overhead_mean_ms']:.3f} ms over wire (p95 "
-                         f"{r['overhead_p95_ms']:.3f})", f"<= {data['target_overhead_ms']} ms"))
-    elif data.get("benchmark") == "engines":
-        for r in data["rows"]:
-            rows.append((f"{r['engine']}: {r['runs']} runs of {data['case']} x {data['steps']} "
-                         f"steps, {data['jobs']} at a time", f"{r['wall_s']:.1f} s wall", ""))
-        for key, what in (("", "Ray started for the call"), ("_warm", "Ray already running")):
-            if f"overhead{key}_per_run_s" in data:
-                rows.append((f"Ray overhead per run, wall ({what})",
-                             f"{data[f'overhead{key}_per_run_s']:+.2f} s "
-                             f"({100 * data[f'overhead{key}_fraction']:+.1f} %)", "<= 5 %"))
-            if f"outside_overhead{key}_per_run_s" in data:
-                rows.append((f"Ray overhead per run, outside the runs ({what})",
-                             f"{data[f'outside_overhead{key}_per_run_s']:+.2f} s "
-                             f"({100 * data[f'outside_overhead{key}_fraction_of_run']:+.1f} % "
-                             "of a run)", "<= 5 %"))
+    kind = data.get("benchmark")
+    if kind in _BENCH_ROWS:
+        rows = _BENCH_ROWS[kind](data)
     elif "ours_s" in data:
-        rows.append((f"batch map + BGD, T = {data['samples']}, N = {data['neurons']}",
-                     f"{data['ours_s']:.3f} s", f"<= {data.get('target_s')} s"))
-        if "ratio" in data:
-            rows.append(("MiniSom train_batch_offline / ours", f"{data['ratio']:.1f}",
-                         f">= {data.get('ratio_target')}"))
+        rows = _batch_rows(data)
     elif any(k.endswith("_steps_per_s") for k in data):
-        for k, v in data.items():
-            if k.endswith("_steps_per_s") and not k.endswith("cpu_steps_per_s"):
-                case = k[: -len("_steps_per_s")]
-                rt = data.get(f"{case}_realtime_factor")
-                rows.append((f"simulator {case}", f"{v:,.0f} steps/s"
-                             + (f" ({rt:g}x real time)" if rt is not None else ""), ""))
+        rows = _sim_rows(data)
     else:
-        for k, v in data.items():
-            if isinstance(v, int | float) and not isinstance(v, bool):
-                rows.append((k, f"{v:g}", ""))
+        rows = [(k, f"{v:g}", "") for k, v in data.items()
+                if isinstance(v, int | float) and not isinstance(v, bool)]
     return [f"| {name} | {a} | {b} | {c} | {note} |" for a, b, c in rows]
+
+
+def _learner_rows(data: dict) -> list[tuple[str, str, str]]:
+    return [(f"learner act + learn, {k}", f"{v:.1f} µs", f"<= {data['target_us']}")
+            for k, v in data["results_us"].items()]
+
+
+def _hil_rows(data: dict) -> list[tuple[str, str, str]]:
+    return [(f"SerCom {r['transport']} {r['baud'] or 'no delay'} {r['command']}",
+             f"{r['overhead_mean_ms']:.3f} ms over wire (p95 {r['overhead_p95_ms']:.3f})",
+             f"<= {data['target_overhead_ms']} ms") for r in data["rows"]]
+
+
+def _engines_rows(data: dict) -> list[tuple[str, str, str]]:
+    rows = [(f"{r['engine']}: {r['runs']} runs of {data['case']} x {data['steps']} "
+             f"steps, {data['jobs']} at a time", f"{r['wall_s']:.1f} s wall", "")
+            for r in data["rows"]]
+    for key, what in (("", "Ray started for the call"), ("_warm", "Ray already running")):
+        if f"overhead{key}_per_run_s" in data:
+            rows.append((f"Ray overhead per run, wall ({what})",
+                         f"{data[f'overhead{key}_per_run_s']:+.2f} s "
+                         f"({100 * data[f'overhead{key}_fraction']:+.1f} %)", "<= 5 %"))
+        if f"outside_overhead{key}_per_run_s" in data:
+            rows.append((f"Ray overhead per run, outside the runs ({what})",
+                         f"{data[f'outside_overhead{key}_per_run_s']:+.2f} s "
+                         f"({100 * data[f'outside_overhead{key}_fraction_of_run']:+.1f} % "
+                         "of a run)", "<= 5 %"))
+    return rows
+
+
+def _batch_rows(data: dict) -> list[tuple[str, str, str]]:
+    rows = [(f"batch map + BGD, T = {data['samples']}, N = {data['neurons']}",
+             f"{data['ours_s']:.3f} s", f"<= {data.get('target_s')} s")]
+    if "ratio" in data:
+        rows.append(("MiniSom train_batch_offline / ours", f"{data['ratio']:.1f}",
+                     f">= {data.get('ratio_target')}"))
+    return rows
+
+
+def _sim_rows(data: dict) -> list[tuple[str, str, str]]:
+    rows = []
+    for k, v in data.items():
+        if k.endswith("_steps_per_s") and not k.endswith("cpu_steps_per_s"):
+            case = k[: -len("_steps_per_s")]
+            rt = data.get(f"{case}_realtime_factor")
+            rows.append((f"simulator {case}", f"{v:,.0f} steps/s"
+                         + (f" ({rt:g}x real time)" if rt is not None else ""), ""))
+    return rows
+
+
+# the benchmarks that name themselves (``"benchmark"`` in their JSON) -> their rows
+_BENCH_ROWS = {"learner_act_learn_step": _learner_rows, "hil_roundtrip": _hil_rows,
+               "engines": _engines_rows}
 
 
 def sweep_section(path: Path, figures: Path, page_dir: Path) -> list[str]:
@@ -313,6 +336,14 @@ def sweep_section(path: Path, figures: Path, page_dir: Path) -> list[str]:
     return lines
 
 
+_INTRO = ("Generated by `scripts/report.py` from the runs' `results.json` (do not edit by "
+          "hand; regenerate). MPE [m] and MSD [steps/m]: mean ± standard deviation over runs, "
+          "median MPE, capped targets summed over runs (`learning/metrics.py`); beside them "
+          "the thesis' reported figures (thesis MPE / MSD).")
+_RESULTS_HEADER = ["| run directory | step | runs | MPE [m] | median MPE [m] | MSD [steps/m] | "
+                   "capped | thesis MPE / MSD |", "|---|---|---|---|---|---|---|---|"]
+
+
 def write_report(paths: list[Path], out: Path, figures: Path | None = None,
                  steps: list[int] | None = None, bench: list[Path] = (),
                  title: str = "Results") -> Path:
@@ -321,63 +352,11 @@ def write_report(paths: list[Path], out: Path, figures: Path | None = None,
     figures = figures or out.parent / "figures"
     page_dir = out.parent
     page_dir.mkdir(parents=True, exist_ok=True)
-    lines = [f"# {title}", "",
-             "Generated by `scripts/report.py` from the runs' `results.json` (do not edit by "
-             "hand; regenerate). MPE [m] and MSD [steps/m]: mean ± standard deviation over runs, "
-             "median MPE, capped targets summed over runs (`learning/metrics.py`); beside them "
-             "the thesis' reported figures (thesis MPE / MSD).", ""]
-    groups: dict[str, list[tuple[str, Path, dict]]] = {}
-    for entry in runs:
-        name = _case_name(entry[0], entry[2])
-        title_ = next((t for t, test in SECTIONS if test(name)), OTHER)
-        groups.setdefault(title_, []).append(entry)
+    lines = [f"# {title}", "", _INTRO, ""]
+    groups = _by_section(runs)
     order = [t for t, _ in SECTIONS] + [OTHER]
-    header = ["| run directory | step | runs | MPE [m] | median MPE [m] | MSD [steps/m] | "
-              "capped | thesis MPE / MSD |", "|---|---|---|---|---|---|---|---|"]
     for k, sec in enumerate(t for t in order if t in groups):
-        entries = groups[sec]
-        lines += [f"## {sec}", ""]
-        curve_entries = [(lb, res) for lb, _, res in entries if res.get("runs")
-                         and "curve" in res["runs"][0]]
-        if curve_entries:
-            table = list(header)
-            for label, res in curve_entries:
-                table += results_rows(label, res, steps or default_steps(res))
-            lines += table + [""]
-            png = plot_group(curve_entries, figures / f"curves_{k}.png", sec.split(" (")[0])
-            lines += [f"![learning curves]({os.path.relpath(png, page_dir)})", ""]
-            for label, res in curve_entries:
-                extra = changes(res)
-                lines.append(f"- `{label}`: case {res['case']}, {res.get('n_runs')} runs x "
-                             f"{res.get('steps')} steps, evaluation every "
-                             f"{res.get('eval_every')}, seed {res.get('seed')}, "
-                             f"{res.get('physics')} backend"
-                             + (f", {', '.join(extra)}" if extra else "")
-                             + (" (interrupted)" if res.get("interrupted") else ""))
-            lines.append("")
-        for label, d, res in entries:
-            if not _case_name(label, res).startswith("5.7"):
-                continue
-            md = d / "fig40_table.md"  # written by reproduce.py 5.7 from its results.json
-            if md.is_file():
-                body = [ln for ln in md.read_text().splitlines() if not ln.startswith("# ")]
-                table = [ln.replace("### ", "#### ", 1) for ln in body]
-            else:
-                table = fig40_table(res)
-            if table:
-                lines += [f"Fig. 40 (`{label}`):", ""] + table + [""]
-        arena = [(lb, res) for lb, res in curve_entries
-                 if (res.get("case_parameters") or {}).get("world", "open") != "open"]
-        if arena:
-            lines += ["Collisions (learning: fraction of steps in contact, of samples cut "
-                      "short by a collision, contact steps per metre travelled, mean and range "
-                      "over runs; evaluation: contact steps per evaluation at the steps of the "
-                      "table above):", "",
-                      "| run directory | learning: steps in contact | samples cut short | "
-                      "contact steps per m travelled (range) | contact steps per evaluation |",
-                      "|---|---|---|---|---|"]
-            lines += [collisions_row(lb, res, steps or default_steps(res)) for lb, res in arena]
-            lines.append("")
+        lines += _section(k, sec, groups[sec], figures, page_dir, steps)
     if sweeps:
         lines += ["## Parameter sweeps (scripts/sweep.py)", ""]
         for sw in sweeps:
@@ -396,6 +375,75 @@ def write_report(paths: list[Path], out: Path, figures: Path | None = None,
     tmp.write_text("\n".join(lines))
     os.replace(tmp, out)
     return out
+
+
+def _by_section(runs: list[tuple[str, Path, dict]]) -> dict[str, list[tuple[str, Path, dict]]]:
+    """The run directories under the title of their thesis section (SECTIONS, else OTHER)."""
+    groups: dict[str, list[tuple[str, Path, dict]]] = {}
+    for entry in runs:
+        name = _case_name(entry[0], entry[2])
+        title = next((t for t, test in SECTIONS if test(name)), OTHER)
+        groups.setdefault(title, []).append(entry)
+    return groups
+
+
+def _section(k: int, sec: str, entries: list[tuple[str, Path, dict]], figures: Path,
+             page_dir: Path, steps: list[int] | None) -> list[str]:
+    """One thesis section: its results table and curves, Fig. 40 tables, collisions table."""
+    lines = [f"## {sec}", ""]
+    curve_entries = [(lb, res) for lb, _, res in entries if res.get("runs")
+                     and "curve" in res["runs"][0]]
+    if curve_entries:
+        lines += _curves(k, sec, curve_entries, figures, page_dir, steps)
+    for label, d, res in entries:
+        if _case_name(label, res).startswith("5.7"):
+            lines += _fig40(label, d, res)
+    arena = [(lb, res) for lb, res in curve_entries
+             if (res.get("case_parameters") or {}).get("world", "open") != "open"]
+    if arena:
+        lines += ["Collisions (learning: fraction of steps in contact, of samples cut "
+                  "short by a collision, contact steps per metre travelled, mean and range "
+                  "over runs; evaluation: contact steps per evaluation at the steps of the "
+                  "table above):", "",
+                  "| run directory | learning: steps in contact | samples cut short | "
+                  "contact steps per m travelled (range) | contact steps per evaluation |",
+                  "|---|---|---|---|---|"]
+        lines += [collisions_row(lb, res, steps or default_steps(res)) for lb, res in arena]
+        lines.append("")
+    return lines
+
+
+def _curves(k: int, sec: str, curve_entries: list[tuple[str, dict]], figures: Path,
+            page_dir: Path, steps: list[int] | None) -> list[str]:
+    """The results table, the figure of the learning curves and a line per run directory."""
+    lines = list(_RESULTS_HEADER)
+    for label, res in curve_entries:
+        lines += results_rows(label, res, steps or default_steps(res))
+    lines.append("")
+    png = plot_group(curve_entries, figures / f"curves_{k}.png", sec.split(" (")[0])
+    lines += [f"![learning curves]({os.path.relpath(png, page_dir)})", ""]
+    for label, res in curve_entries:
+        extra = changes(res)
+        lines.append(f"- `{label}`: case {res['case']}, {res.get('n_runs')} runs x "
+                     f"{res.get('steps')} steps, evaluation every "
+                     f"{res.get('eval_every')}, seed {res.get('seed')}, "
+                     f"{res.get('physics')} backend"
+                     + (f", {', '.join(extra)}" if extra else "")
+                     + (" (interrupted)" if res.get("interrupted") else ""))
+    lines.append("")
+    return lines
+
+
+def _fig40(label: str, d: Path, res: dict) -> list[str]:
+    """A case 5.7's Fig. 40 table: its fig40_table.md (written by reproduce.py 5.7 from its
+    results.json), else one made from results.json."""
+    md = d / "fig40_table.md"
+    if md.is_file():
+        body = [ln for ln in md.read_text().splitlines() if not ln.startswith("# ")]
+        table = [ln.replace("### ", "#### ", 1) for ln in body]
+    else:
+        table = fig40_table(res)
+    return [f"Fig. 40 (`{label}`):", ""] + table + [""] if table else []
 
 
 def main(argv: list[str] | None = None) -> int:

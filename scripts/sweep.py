@@ -107,22 +107,14 @@ def run_tune(spec: SweepSpec, out: Path, jobs: int | None, address: str | None,
     """Run (or resume) the Tune search; return one row per finished trial."""
     try:
         import ray
-        from ray import tune
+        from ray import tune  # noqa: F401 - checked here, used by _tuner
     except ImportError:
         raise ValueError('sweep.py needs Ray Tune: pip install -e ".[ray]"') from None
-    import logging
-
     os.environ.setdefault("RAY_AIR_NEW_OUTPUT", "0")
     storage = (out / "tune").resolve()
     if fresh and storage.exists():
         shutil.rmtree(storage)
-    kw: dict = dict(logging_level=logging.WARNING, log_to_driver=False)
-    if address:  # an existing cluster: no options that only a new one takes
-        ray.init(address=address, **kw)
-    else:
-        kw["include_dashboard"] = False
-        os.environ.pop("RAY_ADDRESS", None)
-        ray.init(address="local", num_cpus=jobs or os.cpu_count() or 1, **kw)
+    _start_ray(ray, jobs, address)
     # SIGTERM as Ctrl-C: Tune stops the trials and keeps its state (ray.init's own handler
     # would abort the driver)
     signal.signal(signal.SIGTERM, lambda signum, frame: os.kill(os.getpid(), signal.SIGINT))
@@ -135,41 +127,63 @@ def run_tune(spec: SweepSpec, out: Path, jobs: int | None, address: str | None,
             watcher = threading.Thread(target=_watch, args=(path, n_trials, spec.case_name, stop),
                                        daemon=True)
             watcher.start()
-        param_space = {f"{PARAM_PREFIX}{k}": tune.grid_search(v) for k, v in spec.grid.items()}
-        param_space["run"] = tune.grid_search(list(range(spec.seeds)))
-        trainable = tune.with_resources(tune.with_parameters(_trainable, spec=spec), {"cpu": 1})
-        if tune.Tuner.can_restore(str(path)):
-            tuner = tune.Tuner.restore(str(path), trainable, resume_errored=True)
-        else:
-            tuner = tune.Tuner(
-                trainable, param_space=param_space,
-                tune_config=tune.TuneConfig(max_concurrent_trials=jobs or None, reuse_actors=True,
-                                            trial_name_creator=_trial_name,
-                                            trial_dirname_creator=_trial_name),
-                run_config=tune.RunConfig(name="sweep", storage_path=str(storage), verbose=0))
-        grid = tuner.fit()
+        grid = _tuner(spec, storage, path, jobs).fit()
         stop.set()
         if watcher is not None:
             watcher.join()
-        rows = []
-        for res in grid:
-            m = res.metrics or {}
-            if res.error is not None or "mpe_m" not in m:
-                continue
-            cfg = res.config
-            row = {k[len(PARAM_PREFIX):]: v for k, v in cfg.items()
-                   if k.startswith(PARAM_PREFIX)}
-            row["run"] = int(cfg["run"])
-            for key in ("step", "mpe_m", "msd_steps_per_m", "capped", "wall_time_s",
-                        "run_seed"):
-                row[key] = m[key]
-            row["curve"] = json.loads(m["curve"]) if isinstance(m["curve"], str) else m["curve"]
-            rows.append(row)
+        rows = _finished_rows(grid)
     finally:
         stop.set()
         ray.shutdown()
     order = {tuple(p.values()): i for i, p in enumerate(spec.points())}
     rows.sort(key=lambda r: (order[tuple(r[k] for k in spec.grid)], r["run"]))
+    return rows
+
+
+def _start_ray(ray, jobs: int | None, address: str | None) -> None:
+    """Join the cluster at ``address``, or start a local Ray of ``jobs`` CPUs (the cores)."""
+    import logging
+
+    kw: dict = dict(logging_level=logging.WARNING, log_to_driver=False)
+    if address:  # an existing cluster: no options that only a new one takes
+        ray.init(address=address, **kw)
+    else:
+        kw["include_dashboard"] = False
+        os.environ.pop("RAY_ADDRESS", None)
+        ray.init(address="local", num_cpus=jobs or os.cpu_count() or 1, **kw)
+
+
+def _tuner(spec: SweepSpec, storage: Path, path: Path, jobs: int | None):
+    """The Tuner of the grid (one CPU a trial), restored from ``path`` if it holds one."""
+    from ray import tune
+
+    param_space = {f"{PARAM_PREFIX}{k}": tune.grid_search(v) for k, v in spec.grid.items()}
+    param_space["run"] = tune.grid_search(list(range(spec.seeds)))
+    trainable = tune.with_resources(tune.with_parameters(_trainable, spec=spec), {"cpu": 1})
+    if tune.Tuner.can_restore(str(path)):
+        return tune.Tuner.restore(str(path), trainable, resume_errored=True)
+    return tune.Tuner(
+        trainable, param_space=param_space,
+        tune_config=tune.TuneConfig(max_concurrent_trials=jobs or None, reuse_actors=True,
+                                    trial_name_creator=_trial_name,
+                                    trial_dirname_creator=_trial_name),
+        run_config=tune.RunConfig(name="sweep", storage_path=str(storage), verbose=0))
+
+
+def _finished_rows(grid) -> list[dict]:
+    """One row per trial that finished: its point, run index and metrics."""
+    rows = []
+    for res in grid:
+        m = res.metrics or {}
+        if res.error is not None or "mpe_m" not in m:
+            continue
+        cfg = res.config
+        row = {k[len(PARAM_PREFIX):]: v for k, v in cfg.items() if k.startswith(PARAM_PREFIX)}
+        row["run"] = int(cfg["run"])
+        for key in ("step", "mpe_m", "msd_steps_per_m", "capped", "wall_time_s", "run_seed"):
+            row[key] = m[key]
+        row["curve"] = json.loads(m["curve"]) if isinstance(m["curve"], str) else m["curve"]
+        rows.append(row)
     return rows
 
 
@@ -199,49 +213,15 @@ def plot_sweep(spec: SweepSpec, rows: list[dict], out: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    params = list(spec.grid)
     paths = []
-    for p in params:
+    for p in spec.grid:
         values = spec.grid[p]
         xs = numeric(values)
         pos = {v: (xs[i] if xs else i) for i, v in enumerate(values)}
-        others = [q for q in params if q != p]
-        combos = sorted({tuple(r[q] for q in others) for r in rows},
-                        key=lambda c: [spec.grid[q].index(v) for q, v in zip(others, c,
-                                                                             strict=True)])
         fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
         for ax, key, label in ((axes[0], "mpe_m", "MPE [m]"),
                                (axes[1], "msd_steps_per_m", "MSD [steps / m]")):
-            if len(combos) <= 6:
-                for k, combo in enumerate(combos):
-                    x, y, e = [], [], []
-                    for v in values:
-                        ys = [r[key] for r in rows if r[p] == v
-                              and tuple(r[q] for q in others) == combo]
-                        if ys:
-                            x.append(pos[v])
-                            y.append(np.mean(ys))
-                            e.append(np.std(ys))
-                    name = ", ".join(f"{q}={c}" for q, c in zip(others, combo, strict=True))
-                    ax.errorbar(x, y, yerr=e, fmt="o-", ms=4, capsize=3, color=f"C{k}",
-                                label=name or f"mean ± std over {spec.seeds} runs")
-                    for v in values:  # every run as a dot
-                        ys = [r[key] for r in rows if r[p] == v
-                              and tuple(r[q] for q in others) == combo]
-                        ax.plot([pos[v]] * len(ys), ys, ".", color=f"C{k}", alpha=0.35)
-            else:
-                x, med, lo, hi = [], [], [], []
-                for v in values:
-                    ys = [r[key] for r in rows if r[p] == v]
-                    if ys:
-                        x.append(pos[v])
-                        q25, q50, q75 = np.percentile(ys, [25, 50, 75])
-                        med.append(q50)
-                        lo.append(q25)
-                        hi.append(q75)
-                ax.plot(x, med, "o-", color="C0", label=f"median over the other parameters "
-                                                        f"and {spec.seeds} runs")
-                ax.fill_between(x, lo, hi, color="C0", alpha=0.2, label="interquartile range")
+            _plot_against(ax, spec, rows, p, key, pos)
             th = spec.case.thesis or {}
             if key in th:
                 ax.axhline(th[key], ls="--", color="C3", lw=1, label=f"thesis {th[key]:g}")
@@ -265,7 +245,68 @@ def plot_sweep(spec: SweepSpec, rows: list[dict], out: Path) -> list[Path]:
     return paths
 
 
+def _plot_against(ax, spec: SweepSpec, rows: list[dict], p: str, key: str, pos: dict) -> None:
+    """``key`` against parameter ``p`` (at x positions ``pos``): a line (mean ± std, every run
+    a dot) per combination of the other parameters, or with more than six combinations the
+    median and interquartile band over all of them."""
+    values = spec.grid[p]
+    others = [q for q in spec.grid if q != p]
+    combos = sorted({tuple(r[q] for q in others) for r in rows},
+                    key=lambda c: [spec.grid[q].index(v) for q, v in zip(others, c, strict=True)])
+    if len(combos) > 6:
+        x, med, lo, hi = [], [], [], []
+        for v in values:
+            ys = [r[key] for r in rows if r[p] == v]
+            if ys:
+                x.append(pos[v])
+                q25, q50, q75 = np.percentile(ys, [25, 50, 75])
+                med.append(q50)
+                lo.append(q25)
+                hi.append(q75)
+        ax.plot(x, med, "o-", color="C0", label=f"median over the other parameters "
+                                                f"and {spec.seeds} runs")
+        ax.fill_between(x, lo, hi, color="C0", alpha=0.2, label="interquartile range")
+        return
+    for k, combo in enumerate(combos):
+        runs = {v: [r[key] for r in rows if r[p] == v and tuple(r[q] for q in others) == combo]
+                for v in values}
+        x = [pos[v] for v in values if runs[v]]
+        y = [np.mean(runs[v]) for v in values if runs[v]]
+        e = [np.std(runs[v]) for v in values if runs[v]]
+        name = ", ".join(f"{q}={c}" for q, c in zip(others, combo, strict=True))
+        ax.errorbar(x, y, yerr=e, fmt="o-", ms=4, capsize=3, color=f"C{k}",
+                    label=name or f"mean ± std over {spec.seeds} runs")
+        for v in values:  # every run as a dot
+            ax.plot([pos[v]] * len(runs[v]), runs[v], ".", color=f"C{k}", alpha=0.35)
+
+
 def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.eval_every is None:
+        args.eval_every = max(1, args.steps // 4)
+    out = args.out or Path("runs") / f"sweep-{args.case}"
+    try:
+        spec = _prepare(args, argv, out)
+        t0 = time.perf_counter()
+        rows = run_tune(spec, out, args.jobs, args.address, args.fresh,
+                        not args.no_progress and sys.stderr.isatty())
+    except (ValueError, OSError) as exc:
+        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: Tune's state is kept in OUT/tune; run the same command to resume")
+        return 130
+    summary = write_tables(spec, rows, out)
+    plot_sweep(spec, rows, out)
+    n_all = len(spec.points()) * spec.seeds
+    print(f"sweep of {spec.case_name}: {len(rows)} of {n_all} trials finished in "
+          f"{time.perf_counter() - t0:.0f} s ({spec.steps} steps each)")
+    _print_summary(list(spec.grid), summary)
+    print(f"wrote {out / 'trials.csv'}, {out / 'summary.csv'}, {out}/sweep_*.png")
+    return 0 if len(rows) == n_all else 1
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--case", required=True, help="case name (reproduce.py --list)")
     ap.add_argument("--grid", action="append", default=[], metavar="PARAM=V1,V2,...",
@@ -285,41 +326,31 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--address", default=None, help="Ray cluster to join (default: local)")
     ap.add_argument("--fresh", action="store_true", help="discard Tune's state and start over")
     ap.add_argument("--no-progress", action="store_true")
-    args = ap.parse_args(argv)
-    if args.eval_every is None:
-        args.eval_every = max(1, args.steps // 4)
-    out = args.out or Path("runs") / f"sweep-{args.case}"
-    try:
-        if args.jobs is not None and args.jobs < 1:
-            raise ValueError("--jobs must be >= 1")
-        spec = build_spec(args)
-        desc = describe(spec, args)
-        out.mkdir(parents=True, exist_ok=True)
-        old = out / "sweep.json"
-        if old.exists() and not args.fresh:
-            prev = json.loads(old.read_text())
-            prev.pop("command", None)
-            if prev != desc:
-                raise ValueError(f"{out} holds a different sweep ({old}); use another --out "
-                                 "or --fresh")
-        desc["command"] = "python scripts/sweep.py " + " ".join(
-            sys.argv[1:] if argv is None else argv)
-        old.write_text(json.dumps(desc, indent=1))
-        t0 = time.perf_counter()
-        rows = run_tune(spec, out, args.jobs, args.address, args.fresh,
-                        not args.no_progress and sys.stderr.isatty())
-    except (ValueError, OSError) as exc:
-        print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted: Tune's state is kept in OUT/tune; run the same command to resume")
-        return 130
-    summary = write_tables(spec, rows, out)
-    plot_sweep(spec, rows, out)
-    n_all = len(spec.points()) * spec.seeds
-    params = list(spec.grid)
-    print(f"sweep of {spec.case_name}: {len(rows)} of {n_all} trials finished in "
-          f"{time.perf_counter() - t0:.0f} s ({spec.steps} steps each)")
+    return ap
+
+
+def _prepare(args, argv: list[str] | None, out: Path) -> SweepSpec:
+    """The checked sweep, and OUT/sweep.json (refused if OUT holds another sweep, unless
+    --fresh)."""
+    if args.jobs is not None and args.jobs < 1:
+        raise ValueError("--jobs must be >= 1")
+    spec = build_spec(args)
+    desc = describe(spec, args)
+    out.mkdir(parents=True, exist_ok=True)
+    old = out / "sweep.json"
+    if old.exists() and not args.fresh:
+        prev = json.loads(old.read_text())
+        prev.pop("command", None)
+        if prev != desc:
+            raise ValueError(f"{out} holds a different sweep ({old}); use another --out "
+                             "or --fresh")
+    desc["command"] = "python scripts/sweep.py " + " ".join(
+        sys.argv[1:] if argv is None else argv)
+    old.write_text(json.dumps(desc, indent=1))
+    return spec
+
+
+def _print_summary(params: list[str], summary: list[dict]) -> None:
     head = "".join(f"{p:>14}" for p in params)
     print(f"{head}{'runs':>5}{'MPE [m]':>10}{'+-':>8}{'median':>9}{'MSD':>8}{'+-':>7}"
           f"{'capped':>7}")
@@ -328,8 +359,6 @@ def main(argv: list[str] | None = None) -> int:
               + f"{r['runs']:>5}{r['mpe_m']:>10.4f}{r['mpe_m_std']:>8.4f}"
               f"{r['mpe_m_median']:>9.4f}{r['msd_steps_per_m']:>8.1f}"
               f"{r['msd_steps_per_m_std']:>7.1f}{r['capped']:>7}")
-    print(f"wrote {out / 'trials.csv'}, {out / 'summary.csv'}, {out}/sweep_*.png")
-    return 0 if len(rows) == n_all else 1
 
 
 if __name__ == "__main__":
