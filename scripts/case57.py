@@ -44,6 +44,8 @@ def _train_case(name: str, steps: int, seed: int, physics: str, robot, out: Path
         raise ValueError(f"unknown case {name!r} (known: {', '.join(CASES)})")
     res = run_case(CASES[name], 1, steps, steps, seed, physics, robot, out, jobs=jobs,
                    progress_bar=progress)
+    if res.get("interrupted"):  # Ctrl-C or SIGTERM during the training: 5.7 stops here
+        raise KeyboardInterrupt
     s = res["summary"]
     print(f"case {name}: {steps} steps, homing MPE {s.get('mpe_m', float('nan')):.4f} m, "
           f"MSD {s.get('msd_steps_per_m', float('nan')):.1f} steps/m")
@@ -119,6 +121,10 @@ def run_57(args) -> int:
     except (ValueError, OSError) as exc:
         print(f"error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted: case 5.7 stopped (the robot stopped, the emulators closed); "
+              "nothing written for it", file=sys.stderr)
+        return 130
     res["parameters"].update(case="5.7", steps=steps, online_case=args.online_case,
                              batch_case=args.batch_case, seed=args.seed)
     res["thesis"] = {"points": [{"d": d, "a": a, "online": on, "batch": ba}

@@ -24,7 +24,8 @@ pty, over the emulator seeds --seeds on kinematic and dynamic physics (--physics
 and writes OUT/results.json and OUT/fig40_table.md (per point, beside the thesis' Fig. 40).
 
 ``all`` (or ``--cases A,B,...``) runs every case (or those) with one progress bar over all runs,
-each case into OUT/CASE (5.7, with its own defaults, after the others), and ends with the
+each case into OUT/CASE (5.7 with its own defaults, in a process of its own beside the
+others: its Fig. 40 mostly waits on the emulator's real time), and ends with the
 results page of scripts/report.py (OUT/RESULTS.md, ``--report PATH``). Runs whose files are
 complete with the same parameters are not run again, nor is a 5.7 whose results.json exists
 (``--fresh`` to rerun). ``--engine ray`` makes each run a Ray task, on a local Ray or on the
@@ -35,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import signal
 import sys
 from pathlib import Path
 from typing import NamedTuple
@@ -75,21 +77,33 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         job = _plan_job(args)
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    # 5.7 of all / --cases beside the other cases: its Fig. 40 waits on the emulator's real
+    # time most of the while, which the runs of the other cases fill
+    side = _start_57_within(job.root, args57, args.fresh) if job.with57 else None
+    try:
         all_results, interrupted = run_plans(
             job.plans, args.engine, args.jobs, args.address,
             progress_bar=not args.no_progress and sys.stderr.isatty(), resume=not args.fresh,
             on_case=_summary_line if job.many else None)
     except (ValueError, OSError) as exc:
+        _stop_57(side)
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except BaseException:
+        _stop_57(side)
+        raise
     _write_figures(job, all_results)
     rc = 0
     if interrupted:
+        _stop_57(side)
         print("interrupted: results hold the runs' curves up to their last evaluation")
         by = {r.get("interrupted_by") for r in all_results}
         return 143 if "SIGTERM" in by else 130
-    if job.with57:
-        rc = _run_57_within(job.root, args57, args.fresh)
+    if side is not None:
+        rc = _join_57(side)
     if job.many:
         _write_page(job, args.report, argv)
     else:
@@ -235,14 +249,72 @@ def _write_figures(job: _Job, all_results: list[dict]) -> None:
         print(f"wrote {job.anim_path}")
 
 
-def _run_57_within(root: Path, args57, fresh: bool) -> int:
-    """Case 5.7 of all / --cases into ROOT/5.7, unless its results.json exists."""
+def _start_57_within(root: Path, args57, fresh: bool):
+    """Case 5.7 of all / --cases into ROOT/5.7, in a forked process that runs beside the other
+    cases (None if its results.json exists). SIGTERM or Ctrl-C end it as they end a 5.7 run
+    alone: the emulators are closed, the robot is stopped; exit 130."""
+    import multiprocessing
+
     out57 = root / "5.7"
     if (out57 / "results.json").exists() and not fresh:
         print(f"case 5.7: {out57 / 'results.json'} exists (--fresh to rerun)")
-        return 0
+        return None
     args57.out = out57
-    return _run_57(args57)
+    args57.no_progress = True  # one progress bar: the other cases'
+    sys.stdout.flush()
+    sys.stderr.flush()
+    proc = multiprocessing.get_context("fork").Process(target=_57_child, args=(args57,),
+                                                       name="case 5.7", daemon=False)
+    proc.start()
+    return proc
+
+
+def _57_child(args57) -> None:
+    from learning.engines import _die_with_parent
+
+    def term(signum, frame):
+        raise KeyboardInterrupt
+
+    _die_with_parent()
+    signal.signal(signal.SIGTERM, term)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        rc = _run_57(args57)
+    except KeyboardInterrupt:
+        rc = 130
+    sys.stdout.flush()
+    sys.exit(rc)
+
+
+def _join_57(proc) -> int:
+    """Wait for the 5.7 process; its exit code (0, 2), or 130 / 143 if Ctrl-C or SIGTERM
+    ends the wait (5.7 is then stopped; the other cases' results are already written)."""
+    def term(signum, frame):
+        raise KeyboardInterrupt("SIGTERM")
+
+    old = signal.signal(signal.SIGTERM, term)
+    try:
+        proc.join()
+    except KeyboardInterrupt as exc:
+        _stop_57(proc)
+        print("interrupted: case 5.7 stopped (its emulators closed); the other cases' results "
+              "are written", file=sys.stderr)
+        return 143 if str(exc) == "SIGTERM" else 130
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    return 0 if proc.exitcode == 0 else (proc.exitcode if proc.exitcode > 0 else 1)
+
+
+def _stop_57(proc) -> None:
+    """End the 5.7 process (SIGTERM: it closes its emulators) and wait for it."""
+    if proc is None:
+        return
+    if proc.is_alive():
+        proc.terminate()
+    proc.join(30)
+    if proc.is_alive():
+        proc.kill()
+        proc.join()
 
 
 def _write_page(job: _Job, report: Path | None, argv: list[str] | None) -> None:

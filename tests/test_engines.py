@@ -181,3 +181,23 @@ def test_report_regenerates_the_page_from_runs_benchmarks_and_fig40(small_runs, 
         err = capsys.readouterr().err
         assert err.startswith("error: ") and err.count("\n") == 1, err
         assert not (tmp_path / "x.md").exists()
+
+
+@pytest.mark.slow
+def test_case_57_runs_beside_the_other_cases(small_som, tmp_path, run_script):
+    # all / --cases runs 5.7 in a process of its own while the other cases run: both finish,
+    # both write their results, and the page lists both
+    from learning.model_io import save_model
+
+    model = tmp_path / "m.h5"
+    save_model(model, small_som)
+    out = tmp_path / "runs"
+    r = run_script("reproduce.py", "--cases", "apriori,5.7", "--runs", "1", "--steps", "200",
+                   "--eval-every", "200", "--jobs", "1", "--seeds", "0", "--physics",
+                   "kinematic", "--model", f"tiny={model}", "--out", out, "--no-progress",
+                   timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert (out / "apriori" / "results.json").exists()
+    res57 = json.loads((out / "5.7" / "results.json").read_text())
+    assert set(res57["summary"]["kinematic"]) == {"floor", "tiny"}
+    assert "Fig. 40" in (out / "RESULTS.md").read_text()
