@@ -22,6 +22,7 @@ import logging
 import os
 import queue as _queue
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -178,8 +179,18 @@ class _EngineBase:
             self._map(fn, items, progress, done)
 
 
+def _start_method() -> str:
+    """How the pool starts its workers: forked from this process, unless Ray's core library is
+    loaded in it. A process forked from one that has run Ray can crash inside that library
+    (seen: both workers of a pool segfaulting in ``_raylet.so`` in ``scripts/bench_engines.py``,
+    whose pool trials follow Ray trials in one process); the workers then come from a clean
+    fork server instead (the same results: a run depends only on its configuration)."""
+    return "forkserver" if "ray._raylet" in sys.modules else "fork"
+
+
 class ProcessEngine(_EngineBase):
-    """Forked local worker processes (``jobs``, default: the cores)."""
+    """Local worker processes (``jobs``, default: the cores), forked from this process
+    (:func:`_start_method`)."""
 
     name = "process"
 
@@ -194,7 +205,7 @@ class ProcessEngine(_EngineBase):
         from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
         jobs = max(1, min(len(items), self.jobs or os.cpu_count() or 1))
-        ctx = mp.get_context("fork")
+        ctx = mp.get_context(_start_method())
         q = ctx.Queue()
         pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
                                    initargs=(q,))
