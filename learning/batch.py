@@ -347,7 +347,7 @@ def bgd_step(M: np.ndarray, V: np.ndarray, C: np.ndarray, s: np.ndarray, n_r: np
 
 
 M_RULES = ("lms", "scaled", "nlms")
-M_FITS = ("gd", "lstsq")
+M_FITS = ("gd", "lstsq", "forward")
 M_PRIORS = ("current", "global")
 
 
@@ -411,6 +411,72 @@ def lstsq_M(M: np.ndarray, mom: ListMoments, lattice: Lattice, sigma_m: float | 
     return np.where(defined[:, None, None], new, M), defined
 
 
+def forward_M(M: np.ndarray, V: np.ndarray, C: np.ndarray, w: np.ndarray, lattice: Lattice,
+              K: int, b: float, g: float, sigma_m: float | None, d_scale: float = 0.1,
+              ridge: float = 1e-3, prior: str = "current") -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form M from the FORWARD model: per neuron s the weighted least-squares fit of
+    v' ~ F_s c over the samples of its lattice neighbourhood, then M_s = F_s^-1 S^-1.
+
+    Why: the robot executes each command with noise (c (1 + eps)), so v is the noisy one of
+    the pair. Regressing c on v (:func:`lstsq_M`) estimates E[c | v], which leans towards the
+    commands the samples hold most often: samples collected while homing are mostly full-speed
+    moves, and a chord of 0.14 m is then more often a full-speed move that fell short than a
+    slower one, so the map commands too much on targets just short of a full step (case 5.6,
+    Fig. 40). The forward regression of v on c is unbiased for noise on the executed command,
+    provided the samples are not selected by their noisy v: each sample goes to the winner of
+    its predicted displacement v_hat = S G c (eqs. 9-11), G the one least-squares forward model
+    v' ~ G c of all samples (exact for the chord angle of a differential drive, which is linear
+    in c; the chord length is off by sin(a)/a), not to the winner of its measured v.
+
+    Inputs as :func:`lstsq_M`; ``V`` (n, 2) [m, rad], ``C`` (n, 2) [units], ``w`` (N, 2) the
+    map's weights; scaled inputs v' = S^-1 v, S = diag(d_scale, 1). Sample weights
+    h_sigma'(r, s) (``sigma_m`` 0/None: the neuron's own samples only). The ridge ``ridge``
+    (per sample, relative to the mean |c|^2 / 2 of all samples) pulls F_s towards G where the
+    neighbourhood's commands do not determine it (e.g. only full-speed straight moves); G is
+    the data's own model, not the current M, which may be a random start. Neurons without
+    data, or whose F_s is singular, keep the current M (``prior`` "current") or get G's
+    inverse ("global").
+    Returns (new M, mask of neurons whose M was fitted).
+    """
+    if prior not in M_PRIORS:
+        raise ValueError(f"forward prior {prior!r} must be one of {', '.join(M_PRIORS)}")
+    N = len(M)
+    M = np.asarray(M, dtype=float)
+    S = np.array([d_scale, 1.0])
+    Vs = V / S
+    Acc_all = C.T @ C
+    scale = max(float(np.trace(Acc_all)) / (2.0 * len(C)), 1e-12)
+    G = np.linalg.solve(Acc_all + 1e-9 * scale * np.eye(2), C.T @ Vs).T  # v' ~ G c
+    s = fast_winners(w, (C @ G.T) * S, K, b, g)
+
+    def per_neuron(x):  # (n, q) -> (N, q) sums by winner
+        return np.column_stack([np.bincount(s, weights=x[:, k], minlength=N)
+                                for k in range(x.shape[1])])
+
+    cc = (C[:, :, None] * C[:, None, :]).reshape(-1, 4)
+    vc = (Vs[:, :, None] * C[:, None, :]).reshape(-1, 4)
+    Z = np.concatenate([per_neuron(cc), per_neuron(vc),
+                        np.bincount(s, minlength=N).astype(float)[:, None]], axis=1)
+    R = apply_kernel(lattice, sigma_m, Z)
+    W = R[:, 8]
+    has_data = W > 0
+    safe = np.where(has_data, W, 1.0)[:, None, None]
+    A = R[:, :4].reshape(N, 2, 2) / safe  # mean c c^T
+    B = R[:, 4:8].reshape(N, 2, 2) / safe  # mean v' c^T
+    if prior == "current":
+        fallback = M
+    else:
+        G_inv = np.linalg.inv(G) / S[None, :] if np.linalg.cond(G) < 1e8 else np.zeros((2, 2))
+        fallback = np.broadcast_to(G_inv, M.shape)
+    lam = ridge * scale
+    F = np.swapaxes(np.linalg.solve(A + lam * np.eye(2)[None], np.swapaxes(B + lam * G, 1, 2)),
+                    1, 2)  # F (A + lam I) = B + lam G
+    fitted = has_data & (np.linalg.cond(F) < 1e8)
+    new = np.zeros_like(M)
+    new[fitted] = np.linalg.inv(F[fitted]) / S[None, None, :]
+    return np.where(fitted[:, None, None], new, fallback), fitted
+
+
 def kmeans(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float, iterations: int):
     """K-means / LBG with the SOM's winner rule: the batch map without neighbourhood (eq. 37).
     Returns the final w."""
@@ -446,7 +512,9 @@ class BatchTrainer:
     "lstsq" (one closed-form weighted least-squares fit per neuron, :func:`lstsq_M`, with
     the neighbourhood h at the END of the sigma_m schedule, Nadaraya-Watson weights whatever
     ``lls`` says, ``ridge`` and ``lstsq_prior`` "current"/"global"; rho, phi and
-    bgd_iterations are then unused).
+    bgd_iterations are then unused) or "forward" (the same, but fitting the forward model
+    v ~ F c and inverting it, :func:`forward_M`: unbiased for the robot's execution noise,
+    for samples collected while homing; m_rule's sample weights are not used).
 
     Learned: ``som_`` (a new ExtendedSOM; :meth:`fit` never changes the map it starts
     from), ``w_``, ``M_``, ``history_`` (list of dicts per iteration: phase "map", "bgd" or
@@ -584,17 +652,21 @@ class BatchTrainer:
         qe = quantisation_error(w, V, s, b, g)
         mom = ListMoments.of(V, C, s, len(w))
         mom_fit, P = m_moments(V, C, s, len(w), m_rule, float(d_scale), float(nlms_eps))
-        if self.m_fit == "lstsq":
+        if self.m_fit in ("lstsq", "forward"):
             sigma_end = _as_pair(sigma_m, "sigma_m")[1]
-            new, _ = lstsq_M(M, mom_fit, lattice, sigma_end, float(d_scale),
-                             float(self.ridge), self.lstsq_prior)
+            if self.m_fit == "lstsq":
+                new, _ = lstsq_M(M, mom_fit, lattice, sigma_end, float(d_scale),
+                                 float(self.ridge), self.lstsq_prior)
+            else:
+                new, _ = forward_M(M, V, C, w, lattice, K, b, g, sigma_end, float(d_scale),
+                                   float(self.ridge), self.lstsq_prior)
             dM = float(np.sqrt(np.mean(np.sum((new - M) ** 2, axis=(1, 2)))))
             M = new
-            history.append({"phase": "lstsq", "iteration": 0, "sigma": sigma_end, "phi": None,
+            history.append({"phase": self.m_fit, "iteration": 0, "sigma": sigma_end, "phi": None,
                             "qe": qe, "dw": 0.0, "dM": dM, "mse_c": mom.mse(M)})
             self._report(history[-1])
             if callback:
-                callback("lstsq", 0, w, M)
+                callback(self.m_fit, 0, w, M)
             n_bgd = 0
         for it in range(n_bgd):
             new = _bgd_update(M, mom_fit, lattice, sig_m[it], rho, phis[it], self.lls, P)

@@ -58,6 +58,8 @@ class Case:
     pretrain: None, "kmeans" (5.4) or "lls" (5.5): motor babbling of ``babble_samples`` then
     batch training with ``batch`` (BatchTrainer keyword arguments) before online learning.
     batch_every: 5.6, batch-train on the last ``batch_every`` samples collected while homing.
+    batch_window: with batch_every, train every ``batch_every`` samples on the last
+    ``batch_window`` samples (>= batch_every; None = batch_every, the thesis' 5.6).
     fusion: None or Fusion keyword arguments (chapter 6: homing + Braitenberg avoidance).
     eval_som: SOMParams overrides for the frozen map that is evaluated (deployment rules such
     as ``angle_rule``; learning is unaffected), empty = evaluate the map as it learns.
@@ -83,6 +85,7 @@ class Case:
     babble_samples: int = 1681
     batch: dict = field(default_factory=dict)
     batch_every: int | None = None
+    batch_window: int | None = None
     fusion: dict | None = None
     eval_som: dict = field(default_factory=dict)
     clearance: float = 0.08
@@ -143,6 +146,9 @@ def validate_case(case: Case) -> Case:
     check_int(case.babble_samples, "case babble_samples", 1, int(LIMITS["samples"]))
     if case.batch_every is not None:
         check_int(case.batch_every, "case batch_every", 1, int(LIMITS["samples"]))
+    if case.batch_window is not None:
+        check_int(case.batch_window, "case batch_window", case.batch_every or 1,
+                  int(LIMITS["samples"]))
     if not isinstance(case.world, str):
         raise ValueError(f"case world {case.world!r} must be a name or a file")
     load_world(case.world)  # WorldError (a ValueError) names the file and key
@@ -320,7 +326,8 @@ def run_one(cfg: RunConfig, progress: Callable[[int], None] | None = None) -> di
                 learner = _pretrain(case, learner, sim, rng)
             if case.batch_every:
                 learner = BatchEvery(learner, case.batch_every,
-                                     lambda m, V, C: _batch_update(case, m, V, C))
+                                     lambda m, V, C: _batch_update(case, m, V, C),
+                                     window=case.batch_window)
             policy = learner.command
 
         def current_map() -> ExtendedSOM | None:

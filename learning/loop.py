@@ -158,23 +158,33 @@ def target_list(targets, caps) -> TargetSource:
 class BatchEvery:
     """A learner that batch-trains every ``every`` samples instead of learning each one
     (test case 5.6): collects (v, c) and calls ``train(som, V, C)``, which returns the map to
-    act with from then on. ``command`` and ``learn`` make it a drop-in for an ExtendedSOM."""
+    act with from then on. ``command`` and ``learn`` make it a drop-in for an ExtendedSOM.
+    ``window``: train on the last ``window`` samples (>= every; None = every: each batch on
+    its own ``every`` new samples, the thesis' 5.6)."""
 
-    def __init__(self, som, every: int, train: Callable):
+    def __init__(self, som, every: int, train: Callable, window: int | None = None):
         if int(every) < 1:
             raise ValueError(f"batch_every={every!r} must be >= 1")
+        if window is not None and int(window) < int(every):
+            raise ValueError(f"batch_window={window!r} must be >= batch_every={every!r}")
         self.som, self.every, self.train = som, int(every), train
+        self.window = self.every if window is None else int(window)
         self._V: list = []
         self._C: list = []
+        self._new = 0
 
     def command(self, u) -> tuple[int, int]:
         return self.som.command(u)
 
     def learn(self, v, c) -> bool:
-        """Collect the sample; train on the last ``every`` once there are that many."""
+        """Collect the sample; every ``every`` new samples train on the last ``window``."""
         self._V.append(v)
         self._C.append(c)
-        if len(self._V) >= self.every:
+        self._new += 1
+        if self._new >= self.every:
+            self._V, self._C = self._V[-self.window:], self._C[-self.window:]
             self.som = self.train(self.som, np.array(self._V), np.array(self._C))
-            self._V, self._C = [], []
+            self._new = 0
+            if self.window == self.every:
+                self._V, self._C = [], []
         return True

@@ -128,11 +128,17 @@ _add(Case("5.3-reach", "5.3-nlms learning one-step targets too (half within 0.15
                        "to targets behind)",
           som=dict(_NEIGHBOUR, **_REMEDY, **_REACH), reach_targets=0.5, reach_radius=0.15,
           thesis=CASES["5.3-nlms"].thesis))
+# 5.6-reach fits M by the inverted forward model (m_fit "forward", learning.batch.forward_M):
+# the least-squares fit of c on v leans towards the full-speed commands that most homing samples
+# hold and commands ~6 % too much on targets just short of a full step (Fig. 40: 1.4 x the
+# floor for d >= 0.1 m); every 500 samples it trains on the last 2000 (batch_window), since
+# one batch of 500 leaves most of the 225 neurons with a sample or two.
 _add(Case("5.6-reach", "5.6-nlms learning one-step targets too (half within 0.15 m, reversing "
-                       "to targets behind)",
-          som=dict(_NEIGHBOUR, **_REMEDY, **_REACH), batch_every=500,
-          batch=dict(CASES["5.6-nlms"].batch), reach_targets=0.5, reach_radius=0.15,
-          thesis=CASES["5.6-nlms"].thesis))
+                       "to targets behind), M by the inverted forward model, every 500 samples "
+                       "on the last 2000",
+          som=dict(_NEIGHBOUR, **_REMEDY, **_REACH), batch_every=500, batch_window=2000,
+          batch=dict(CASES["5.6-nlms"].batch, m_fit="forward", lstsq_prior="global"),
+          reach_targets=0.5, reach_radius=0.15, thesis=CASES["5.6-nlms"].thesis))
 
 
 # -- batch training from a babbling dataset (scripts/train_batch.py --preset) --------------------

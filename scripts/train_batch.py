@@ -68,15 +68,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--kmeans", dest="kmeans", action="store_true", default=None,
                    help="no neighbourhood: K-means for w and per-neuron M (test case 5.4)")
     p.add_argument("--no-kmeans", dest="kmeans", action="store_false")
-    p.add_argument("--m-fit", choices=("lstsq", "gd"),
-                   help="M by least squares per neuron, or batch gradient descent (thesis)")
+    p.add_argument("--m-fit", choices=("lstsq", "forward", "gd"),
+                   help="M by least squares per neuron, by the inverted least-squares forward "
+                        "model (unbiased for motor noise), or batch gradient descent (thesis)")
     p.add_argument("--m-rule", choices=("lms", "scaled", "nlms"),
                    help="gd: Widrow-Hoff on raw inputs (thesis), scaled, or normalised LMS")
     p.add_argument("--d-scale", type=float, help="distance scale of the remedies [m]")
     p.add_argument("--nlms-eps", type=float, help="regulariser of nlms")
-    p.add_argument("--ridge", type=float, help="lstsq: ridge per sample")
+    p.add_argument("--ridge", type=float, help="lstsq/forward: ridge per sample")
     p.add_argument("--lstsq-prior", choices=("current", "global"),
-                   help="lstsq: what the ridge pulls M towards")
+                   help="lstsq/forward: what the ridge pulls M towards")
     p.add_argument("--bgd-iterations", type=int, help="gd: iterations")
     p.add_argument("--sigma-m", help="M neighbourhood START:END (lstsq uses END)")
     p.add_argument("--rho", type=float, help="gd: Widrow-Hoff rate (eq. 38)")
