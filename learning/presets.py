@@ -81,10 +81,24 @@ _add(Case("5.5-nlms", "5.5 with a least-squares batch M fit, then online with th
           babble_samples=1681,
           batch=dict(CASES["5.5"].batch, m_fit="lstsq", lstsq_prior="global", m_rule="lms"),
           thesis=CASES["5.5"].thesis))
-_add(Case("5.6-nlms", "5.6 with a least-squares batch M fit and the 3 mm stop",
-          som=dict(_NEIGHBOUR, **_REMEDY), batch_every=500,
-          batch=dict(CASES["5.6"].batch, m_fit="lstsq", m_rule="lms"),
-          thesis=CASES["5.6"].thesis))
+# 5.6-nlms (changed in issue 10 part 2; before: the least-squares fit of c on v on each batch
+# of 500 homing samples, learning targets as the thesis', MPE 0.0107 +- 0.0083 m / MSD 21.9 at
+# 20000 steps over 2 runs and 1.7-3.9 x the floor on Fig. 40): its map must also answer the
+# one-step test. The least-squares fit of c on v estimates E[c | v], which leans towards the
+# full-speed commands that most homing samples hold: the map commanded ~6 % too much on targets
+# just short of a full step. M comes from the inverted forward model instead (m_fit "forward",
+# learning.batch.forward_M); every 500 samples it trains on the last 2000 (batch_window: one
+# batch of 500 leaves most of the 225 neurons with a sample or two); 70 % of its learning
+# targets lie within one step's reach (0.15 m; the short Fig. 40 targets beside the robot lie
+# at the edge of what one step reaches) and it reverses to targets behind (behind_rule).
+_ONESTEP_56 = dict(som=dict(_NEIGHBOUR, **_REMEDY, behind_rule="reverse"), batch_every=500,
+                   batch_window=2000,
+                   batch=dict(CASES["5.6"].batch, m_fit="forward", lstsq_prior="global",
+                              m_rule="lms"),
+                   reach_targets=0.7, reach_radius=0.15, thesis=CASES["5.6"].thesis)
+_add(Case("5.6-nlms", "5.6 with the 3 mm stop, M by the inverted least-squares forward model, "
+                      "every 500 samples on the last 2000, 70 % of the targets within one "
+                      "step's reach, reversing to targets behind", **_ONESTEP_56))
 # Beyond the thesis (target: MPE <= 0.003 m and MSD <= 12 steps/m by 20000 steps; the floor is
 # ~6-8 steps/m, SPEC §7): "5.3-nlms" gets there by 20000 steps online, "5.6-nlms" (batch learning
 # while homing) within a few thousand.
@@ -119,26 +133,19 @@ _add(Case("6-fast", "beyond the thesis in the arena: 6-nlms, evaluated with turn
 # -- the one-step test (thesis §5.7, Fig. 40; issue 10) -----------------------------------------
 # A map trained only while homing knows few of the moves the one-step test asks for (5 cm
 # straight ahead, a half turn beside the robot, anything behind). These presets learn as
-# 5.3-nlms / 5.6-nlms with two changes: half of the learning targets lie within one step's
-# reach (0.15 m, any angle), and behind_rule "reverse" answers targets behind by driving
-# backwards (the samples of backward moves are folded onto their forward twins, loops and spins
-# are not learned), so the map only has to represent forward moves of up to half a turn.
+# 5.3-nlms with two changes (5.6-nlms itself has them, above): half of the learning targets
+# lie within one step's reach (0.15 m, any angle), and behind_rule "reverse" answers targets
+# behind by driving backwards (the samples of backward moves are folded onto their forward
+# twins, loops and spins are not learned), so the map only has to represent forward moves of
+# up to half a turn.
 _REACH = dict(behind_rule="reverse")
 _add(Case("5.3-reach", "5.3-nlms learning one-step targets too (half within 0.15 m, reversing "
                        "to targets behind)",
           som=dict(_NEIGHBOUR, **_REMEDY, **_REACH), reach_targets=0.5, reach_radius=0.15,
           thesis=CASES["5.3-nlms"].thesis))
-# 5.6-reach fits M by the inverted forward model (m_fit "forward", learning.batch.forward_M):
-# the least-squares fit of c on v leans towards the full-speed commands that most homing samples
-# hold and commands ~6 % too much on targets just short of a full step (Fig. 40: 1.4 x the
-# floor for d >= 0.1 m); every 500 samples it trains on the last 2000 (batch_window), since
-# one batch of 500 leaves most of the 225 neurons with a sample or two.
-_add(Case("5.6-reach", "5.6-nlms learning one-step targets too (half within 0.15 m, reversing "
-                       "to targets behind), M by the inverted forward model, every 500 samples "
-                       "on the last 2000",
-          som=dict(_NEIGHBOUR, **_REMEDY, **_REACH), batch_every=500, batch_window=2000,
-          batch=dict(CASES["5.6-nlms"].batch, m_fit="forward", lstsq_prior="global"),
-          reach_targets=0.5, reach_radius=0.15, thesis=CASES["5.6-nlms"].thesis))
+# 5.6-reach: the previous round's name of the one-step settings, now those of 5.6-nlms itself.
+_add(Case("5.6-reach", "= 5.6-nlms (the name of its one-step settings in an earlier round)",
+          **_ONESTEP_56))
 
 
 # -- batch training from a babbling dataset (scripts/train_batch.py --preset) --------------------
@@ -171,7 +178,8 @@ BATCH_PRESETS: dict[str, dict] = {
                          "phi=0.001", "5.6"),
     "5.4-nlms": _batch_preset("5.4 with a least-squares M fit", "5.4-nlms"),
     "5.5-nlms": _batch_preset("5.5 with a least-squares M fit (global prior)", "5.5-nlms"),
-    "5.6-nlms": _batch_preset("5.6 with a least-squares M fit", "5.6-nlms"),
+    "5.6-nlms": _batch_preset("5.6 with a least-squares M fit", "5.6", m_fit="lstsq",
+                              m_rule="lms"),
 }
 # The online map's M (normalised LMS) fits only the directions its samples excite: after 20000
 # steps its distance column is about half the true one at large angles, and the one-step

@@ -2,14 +2,16 @@
 
     python scripts/train_batch.py DATA.h5 --out MODEL.h5 [--preset NAME] [--list-presets]
         [--lls|--no-lls] [--iterations N] [--sigma START:END] [--kmeans|--no-kmeans]
-        [--m-fit lstsq|gd] [--m-rule lms|scaled|nlms] [--d-scale M] [--nlms-eps E]
+        [--m-fit lstsq|forward|gd] [--m-rule lms|scaled|nlms] [--d-scale M] [--nlms-eps E]
         [--ridge R] [--lstsq-prior current|global] [--bgd-iterations N] [--sigma-m START:END]
         [--rho R] [--phi F|START:END] [--m-init-scale S] [--behind reverse|faithful]
         [--lattice XxY] [--K K] [--b B] [--g G] [--set PARAM=VALUE ...] [--seed S]
 
 Su's initialisation, then the batch map (Nadaraya-Watson or local linear smoothing; --kmeans:
 no neighbourhood, K-means/LBG), then the fit of M with w fixed: one closed-form
-least-squares fit per neuron (--m-fit lstsq) or the thesis' batch gradient descent (gd).
+least-squares fit per neuron (--m-fit lstsq), the same for the forward model v ~ F c, inverted
+(--m-fit forward: unbiased for motor noise, for samples collected while homing), or the thesis'
+batch gradient descent (gd).
 Prints the quantisation error and the change in w and M per iteration, and writes the model in
 the online learner's format (learning.model_io), with every setting used, so either kind of
 training feeds the same controller.
