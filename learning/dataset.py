@@ -70,11 +70,30 @@ class DatasetError(ValueError):
 
 
 def _encode(value):
+    """An attribute value as HDF5 stores it. Strings (and JSON) become fixed-length UTF-8 byte
+    strings: they sit in the checksummed object header (or its checksummed dense storage), so a
+    damaged one is refused on reading; a variable-length string sits in the global heap, which
+    has no checksum, and a damaged one can hang HDF5's reader (files of earlier versions)."""
     if isinstance(value, dict | list | tuple):
-        return json.dumps(value, sort_keys=True)
-    if value is None:
-        return "null"
+        value = json.dumps(value, sort_keys=True)
+    elif value is None:
+        value = "null"
+    if isinstance(value, str):
+        return np.bytes_(value.encode("utf-8"))
     return value
+
+
+def _put(attrs, key: str, value) -> None:
+    """``attrs[key] = _encode(value)``; a string too long for the object header of a file in
+    HDF5's earliest format (over 64 KB, only in files of earlier versions) is written
+    variable-length instead, as those files always had it."""
+    encoded = _encode(value)
+    try:
+        attrs[key] = encoded
+    except (OSError, RuntimeError, ValueError):
+        if not isinstance(encoded, bytes) or len(encoded) < 60000:
+            raise
+        attrs[key] = encoded.decode("utf-8")
 
 
 def _decode(name: str, value):
@@ -147,57 +166,10 @@ class BabbleWriter:
 
     def _open(self, attrs: dict, append: bool, force: bool, expected: int | None) -> None:
         """Open (append) or create the file, write the session's attributes, reserve rows."""
-        import h5py
-
         if append:
-            existing = _read(self.path)  # validates; raises DatasetError
-            self._segment_attrs = {}
-            for key in MATCH_ATTRS:
-                if key in attrs and not _same(existing.attrs.get(key), attrs[key]):
-                    if not force:
-                        raise DatasetError(f"{self.path}: made with other {key} "
-                                           f"({_short(existing.attrs.get(key), attrs[key])}); "
-                                           "use --force to append anyway")
-                    self._segment_attrs[key] = attrs[key]
-            with h5py.File(self.path, "r", locking=False) as f:
-                spare = f["samples"]["v"].shape[0] - int(existing.n)
-            # room for one block before anything in the file changes
-            self._ensure_space(0 if spare >= self.block else _growth_bytes(self.block,
-                                                                          self.block))
-            try:
-                self._f = h5py.File(self.path, "a", locking=False)
-            except OSError as exc:
-                raise DatasetError(f"{self.path}: cannot open for appending ({_first(exc)})") \
-                    from None
-            self.n_start = int(existing.n)
-            segments = existing.attrs.get("segments") or []
-            # the file keeps the attributes of its first segment; a forced segment records its
-            # own in "segments", and the command range grows to cover every segment
-            keep = set(existing.attrs) | {"seed", "created", "software_version"}
-            new_attrs = {k: v for k, v in attrs.items() if k not in keep}
-            for key, pick in (("cmin", min), ("cmax", max)):
-                if key in self._segment_attrs and isinstance(existing.attrs.get(key), int):
-                    new_attrs[key] = pick(existing.attrs[key], int(attrs[key]))
+            segments, new_attrs = self._open_existing(attrs, force)
         else:
-            self._segment_attrs = {}
-            self._ensure_space(_growth_bytes(self.block, self.block))
-            try:
-                self._f = h5py.File(self.path, "w", locking=False, libver=LIBVER)
-            except OSError as exc:
-                raise DatasetError(f"{self.path}: cannot create ({_first(exc)})") from None
-            self._f.attrs["schema"] = SCHEMA
-            self._f.attrs["schema_version"] = SCHEMA_VERSION
-            grp = self._f.create_group("samples")
-            for name, (shape, kind) in COLUMNS.items():
-                grp.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape),
-                                   dtype="f8" if kind == "f" else "i4",
-                                   chunks=(self.block, *shape),
-                                   fillvalue=np.nan if kind == "f" else 0)
-            for name, units in UNITS.items():
-                grp[name].attrs["units"] = units
-            self.n_start = 0
-            segments = []
-            new_attrs = attrs
+            segments, new_attrs = self._create(attrs)
         self._n_file = self.n_start
         self._capacity = self._f["samples"]["v"].shape[0]
         segment = {"start": self.n_start, "seed": attrs.get("seed"),
@@ -209,16 +181,73 @@ class BabbleWriter:
         for key, value in new_attrs.items():
             if key in ("schema", "schema_version", "n_samples", "segments"):
                 continue
-            self._f.attrs[key] = _encode(value)
+            _put(self._f.attrs, key, value)
         if "created" not in self._f.attrs:
-            self._f.attrs["created"] = segment["created"]
-        # variable-length attributes are written here and in close() only, never per block
-        self._f.attrs["segments"] = _encode(self._segments)
+            _put(self._f.attrs, "created", segment["created"])
+        # the string attributes are written here and in close() only, never per block
+        _put(self._f.attrs, "segments", self._segments)
         self._f.attrs["n_samples"] = np.int64(self._n_file)
         self._f.flush()
         ahead = max(min(int(expected or 0), MAX_AHEAD), self.block)
         self._reserve(self._n_file + ahead, at_least=self._n_file + self.block)
         self._f.flush()
+
+    def _open_existing(self, attrs: dict, force: bool) -> tuple[list, dict]:
+        """Open the file to append (its attributes checked against ``attrs``); returns its
+        segments and the attributes to write."""
+        import h5py
+
+        existing = _read(self.path)  # validates; raises DatasetError
+        self._segment_attrs = {}
+        for key in MATCH_ATTRS:
+            if key in attrs and not _same(existing.attrs.get(key), attrs[key]):
+                if not force:
+                    raise DatasetError(f"{self.path}: made with other {key} "
+                                       f"({_short(existing.attrs.get(key), attrs[key])}); "
+                                       "use --force to append anyway")
+                self._segment_attrs[key] = attrs[key]
+        with h5py.File(self.path, "r", locking=False) as f:
+            spare = f["samples"]["v"].shape[0] - int(existing.n)
+        # room for one block before anything in the file changes
+        self._ensure_space(0 if spare >= self.block else _growth_bytes(self.block, self.block))
+        try:
+            self._f = h5py.File(self.path, "a", locking=False)
+        except OSError as exc:
+            raise DatasetError(f"{self.path}: cannot open for appending ({_first(exc)})") \
+                from None
+        self.n_start = int(existing.n)
+        segments = existing.attrs.get("segments") or []
+        # the file keeps the attributes of its first segment; a forced segment records its
+        # own in "segments", and the command range grows to cover every segment
+        keep = set(existing.attrs) | {"seed", "created", "software_version"}
+        new_attrs = {k: v for k, v in attrs.items() if k not in keep}
+        for key, pick in (("cmin", min), ("cmax", max)):
+            if key in self._segment_attrs and isinstance(existing.attrs.get(key), int):
+                new_attrs[key] = pick(existing.attrs[key], int(attrs[key]))
+        return segments, new_attrs
+
+    def _create(self, attrs: dict) -> tuple[list, dict]:
+        """Create the file with its empty datasets; returns no segments and ``attrs``."""
+        import h5py
+
+        self._segment_attrs = {}
+        self._ensure_space(_growth_bytes(self.block, self.block))
+        try:
+            self._f = h5py.File(self.path, "w", locking=False, libver=LIBVER)
+        except OSError as exc:
+            raise DatasetError(f"{self.path}: cannot create ({_first(exc)})") from None
+        _put(self._f.attrs, "schema", SCHEMA)
+        self._f.attrs["schema_version"] = SCHEMA_VERSION
+        grp = self._f.create_group("samples")
+        for name, (shape, kind) in COLUMNS.items():
+            grp.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape),
+                               dtype="f8" if kind == "f" else "i4",
+                               chunks=(self.block, *shape),
+                               fillvalue=np.nan if kind == "f" else 0)
+        for name, units in UNITS.items():
+            _put(grp[name].attrs, "units", units)
+        self.n_start = 0
+        return [], attrs
 
     def _abandon(self, created: bool) -> None:
         """After a failed open: close, remove a file this writer created, drop the lock."""
@@ -350,7 +379,7 @@ class BabbleWriter:
                 for name in COLUMNS:
                     self._f["samples"][name].resize(self._n_file, axis=0)
                 self._segments[-1]["n"] = self._n_file - self.n_start
-                self._f.attrs["segments"] = _encode(self._segments)
+                _put(self._f.attrs, "segments", self._segments)
             self._f.close()
         finally:
             self._buf = {k: [] for k in COLUMNS}
