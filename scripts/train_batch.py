@@ -2,14 +2,16 @@
 
     python scripts/train_batch.py DATA.h5 --out MODEL.h5 [--preset NAME] [--list-presets]
         [--lls|--no-lls] [--iterations N] [--sigma START:END] [--kmeans|--no-kmeans]
-        [--m-fit lstsq|gd] [--m-rule lms|scaled|nlms] [--d-scale M] [--nlms-eps E]
+        [--m-fit lstsq|forward|gd] [--m-rule lms|scaled|nlms] [--d-scale M] [--nlms-eps E]
         [--ridge R] [--lstsq-prior current|global] [--bgd-iterations N] [--sigma-m START:END]
         [--rho R] [--phi F|START:END] [--m-init-scale S] [--behind reverse|faithful]
         [--lattice XxY] [--K K] [--b B] [--g G] [--set PARAM=VALUE ...] [--seed S]
 
 Su's initialisation, then the batch map (Nadaraya-Watson or local linear smoothing; --kmeans:
 no neighbourhood, K-means/LBG), then the fit of M with w fixed: one closed-form
-least-squares fit per neuron (--m-fit lstsq) or the thesis' batch gradient descent (gd).
+least-squares fit per neuron (--m-fit lstsq), the same for the forward model v ~ F c, inverted
+(--m-fit forward: unbiased for motor noise, for samples collected while homing), or the thesis'
+batch gradient descent (gd).
 Prints the quantisation error and the change in w and M per iteration, and writes the model in
 the online learner's format (learning.model_io), with every setting used, so either kind of
 training feeds the same controller.
@@ -68,15 +70,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--kmeans", dest="kmeans", action="store_true", default=None,
                    help="no neighbourhood: K-means for w and per-neuron M (test case 5.4)")
     p.add_argument("--no-kmeans", dest="kmeans", action="store_false")
-    p.add_argument("--m-fit", choices=("lstsq", "gd"),
-                   help="M by least squares per neuron, or batch gradient descent (thesis)")
+    p.add_argument("--m-fit", choices=("lstsq", "forward", "gd"),
+                   help="M by least squares per neuron, by the inverted least-squares forward "
+                        "model (unbiased for motor noise), or batch gradient descent (thesis)")
     p.add_argument("--m-rule", choices=("lms", "scaled", "nlms"),
                    help="gd: Widrow-Hoff on raw inputs (thesis), scaled, or normalised LMS")
     p.add_argument("--d-scale", type=float, help="distance scale of the remedies [m]")
     p.add_argument("--nlms-eps", type=float, help="regulariser of nlms")
-    p.add_argument("--ridge", type=float, help="lstsq: ridge per sample")
+    p.add_argument("--ridge", type=float, help="lstsq/forward: ridge per sample")
     p.add_argument("--lstsq-prior", choices=("current", "global"),
-                   help="lstsq: what the ridge pulls M towards")
+                   help="lstsq/forward: what the ridge pulls M towards")
     p.add_argument("--bgd-iterations", type=int, help="gd: iterations")
     p.add_argument("--sigma-m", help="M neighbourhood START:END (lstsq uses END)")
     p.add_argument("--rho", type=float, help="gd: Widrow-Hoff rate (eq. 38)")
