@@ -122,60 +122,77 @@ def _is_pair_kind(kind: str) -> bool:
 def _convert_one(value, kind: str, text: bool):
     """One alternative of a kind: ValueError/TypeError if the value is not of it, _Refused
     if it is but is still refused (not finite, not settable)."""
-    if kind == "bool":
-        if text:
-            low = value.lower()
-            if low not in ("true", "false", "1", "0"):
-                raise ValueError
-            return low in ("true", "1")
-        if isinstance(value, bool) or (type(value).__name__ == "bool_"):
-            return bool(value)
-        if isinstance(value, int) and value in (0, 1):
-            return bool(value)
-        raise ValueError
-    if kind == "int":
-        if text:
-            try:
-                return int(value, 10)
-            except ValueError:
-                number = float(value)  # "1e3"
-                if not math.isfinite(number) or number != int(number):
-                    raise ValueError from None
-                return int(number)
+    if _is_pair_kind(kind):
+        return _to_pair(value, text)
+    if kind not in _CONVERTERS:
+        raise _Refused(f"cannot be set from the command line (type {kind})")
+    return _CONVERTERS[kind](value, text)
+
+
+def _to_bool(value, text: bool) -> bool:
+    if text:
+        low = value.lower()
+        if low not in ("true", "false", "1", "0"):
+            raise ValueError
+        return low in ("true", "1")
+    if isinstance(value, bool) or (type(value).__name__ == "bool_"):
+        return bool(value)
+    if isinstance(value, int) and value in (0, 1):
+        return bool(value)
+    raise ValueError
+
+
+def _to_int(value, text: bool) -> int:
+    if not text:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ValueError
         return int(value)
-    if kind == "float":
-        if text:
-            number = float(value)
-        elif isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError
-        else:
-            number = float(value)
+    try:
+        return int(value, 10)
+    except ValueError:
+        number = float(value)  # "1e3"
+        if not math.isfinite(number) or number != int(number):
+            raise ValueError from None
+        return int(number)
+
+
+def _to_float(value, text: bool) -> float:
+    if not text and (isinstance(value, bool) or not isinstance(value, int | float)):
+        raise ValueError
+    number = float(value)
+    if not math.isfinite(number):
+        raise _Refused(f"{value!r} is not a finite number")
+    return number
+
+
+def _to_str(value, text: bool) -> str:
+    if not isinstance(value, str):
+        raise ValueError
+    return value
+
+
+def _to_pair(value, text: bool) -> tuple[float, float]:
+    """Two finite numbers: text "A:B" (or "A,B"), else a list or tuple of two."""
+    if text:
+        parts = value.replace(",", ":").split(":")
+    elif isinstance(value, list | tuple):
+        parts = list(value)
+    else:
+        raise ValueError
+    if len(parts) != 2:
+        raise ValueError
+    out = []
+    for part in parts:
+        number = float(part) if text else _to_float(part, False)
         if not math.isfinite(number):
-            raise _Refused(f"{value!r} is not a finite number")
-        return number
-    if kind == "str":
-        if not isinstance(value, str):
-            raise ValueError
-        return value
-    if _is_pair_kind(kind):
-        if text:
-            parts = value.replace(",", ":").split(":")
-        elif isinstance(value, list | tuple):
-            parts = list(value)
-        else:
-            raise ValueError
-        if len(parts) != 2:
-            raise ValueError
-        out = []
-        for part in parts:
-            number = float(part) if text else _convert_one(part, "float", False)
-            if not math.isfinite(number):
-                raise _Refused(f"{value!r} is not a pair of finite numbers")
-            out.append(float(number))
-        return tuple(out)
-    raise _Refused(f"cannot be set from the command line (type {kind})")
+            raise _Refused(f"{value!r} is not a pair of finite numbers")
+        out.append(float(number))
+    return tuple(out)
+
+
+# the scalar kinds -> their converter (value, text) (pairs: _is_pair_kind, _to_pair)
+_CONVERTERS: dict[str, Callable] = {"bool": _to_bool, "int": _to_int, "float": _to_float,
+                                    "str": _to_str}
 
 
 def parse_items(items: Iterable[str], kinds: dict[str, str], flag: str,
