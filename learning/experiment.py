@@ -184,6 +184,34 @@ def apply_settings(case: Case, items: list[str]) -> Case:
     avoidance off. Every value is parsed by its field's type (:mod:`khepera.config`) and the
     whole case is validated (:func:`validate_case`), so a bad item is a one-line ValueError
     here, before anything runs."""
+    groups, fusion_off = _group_settings(items)
+    new = apply_overrides(case, groups["case"], "--set", "PARAM", "parameter",
+                          exclude=_FIXED_CASE_FIELDS)
+    som, batch, eval_som = dict(new.som), dict(new.batch), dict(new.eval_som)
+    fusion = None if new.fusion is None or fusion_off else dict(new.fusion)
+    if groups["som"]:
+        som.update(parse_items(groups["som"], dataclass_kinds(SOMParams), "--set", "PARAM",
+                               "SOM parameter"))
+    if groups["eval"]:
+        eval_som.update(parse_items(groups["eval"], dataclass_kinds(SOMParams), "--set", "PARAM",
+                                    "SOM parameter", prefix="eval."))
+    if groups["batch"]:
+        batch.update(parse_items(groups["batch"], _batch_kinds(), "--set", "KEY",
+                                 "batch option", prefix="batch."))
+    if groups["fusion"]:
+        fusion = dict(fusion or {})
+        fusion.update(parse_items(groups["fusion"], dataclass_kinds(Fusion, ("weights",)),
+                                  "--set", "KEY", "fusion parameter", prefix="fusion."))
+    new = dataclasses.replace(new, som=som, batch=batch, fusion=fusion, eval_som=eval_som)
+    try:
+        return validate_case(new)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"--set: {one_line(exc)}") from None
+
+
+def _group_settings(items: list[str]) -> tuple[dict[str, list[str]], bool]:
+    """The ``--set`` items by what they set (case, som, batch, fusion, eval), and whether
+    ``fusion=none`` turns the avoidance off; ConfigError for a malformed or unknown item."""
     groups: dict[str, list[str]] = {"case": [], "som": [], "batch": [], "fusion": [],
                                     "eval": []}
     som_fields = set(dataclass_kinds(SOMParams))
@@ -210,28 +238,7 @@ def apply_settings(case: Case, items: list[str]) -> Case:
             raise ConfigError(f"--set {item!r}: unknown parameter {key!r} (a case parameter: "
                               f"{', '.join(sorted(case_fields))}; a SOM parameter "
                               "(learning.som.SOMParams); or batch.KEY, fusion.KEY, eval.KEY)")
-    new = apply_overrides(case, groups["case"], "--set", "PARAM", "parameter",
-                          exclude=_FIXED_CASE_FIELDS)
-    som, batch, eval_som = dict(new.som), dict(new.batch), dict(new.eval_som)
-    fusion = None if new.fusion is None or fusion_off else dict(new.fusion)
-    if groups["som"]:
-        som.update(parse_items(groups["som"], dataclass_kinds(SOMParams), "--set", "PARAM",
-                               "SOM parameter"))
-    if groups["eval"]:
-        eval_som.update(parse_items(groups["eval"], dataclass_kinds(SOMParams), "--set", "PARAM",
-                                    "SOM parameter", prefix="eval."))
-    if groups["batch"]:
-        batch.update(parse_items(groups["batch"], _batch_kinds(), "--set", "KEY",
-                                 "batch option", prefix="batch."))
-    if groups["fusion"]:
-        fusion = dict(fusion or {})
-        fusion.update(parse_items(groups["fusion"], dataclass_kinds(Fusion, ("weights",)),
-                                  "--set", "KEY", "fusion parameter", prefix="fusion."))
-    new = dataclasses.replace(new, som=som, batch=batch, fusion=fusion, eval_som=eval_som)
-    try:
-        return validate_case(new)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"--set: {one_line(exc)}") from None
+    return groups, fusion_off
 
 
 # -- targets ----------------------------------------------------------------------------------
