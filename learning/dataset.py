@@ -71,9 +71,10 @@ class DatasetError(ValueError):
 
 def _encode(value):
     """An attribute value as HDF5 stores it. Strings (and JSON) become fixed-length UTF-8 byte
-    strings: they sit in the checksummed object header (or its checksummed dense storage), so a
-    damaged one is refused on reading; a variable-length string sits in the global heap, which
-    has no checksum, and a damaged one can hang HDF5's reader (files of earlier versions)."""
+    strings: they sit in the checksummed object header, so a damaged one is refused on reading
+    (one over 64 KB goes to HDF5's dense attribute storage, whose large objects carry no
+    checksum); a variable-length string sits in the global heap, which has no checksum, and a
+    damaged one can hang HDF5's reader (files of earlier versions)."""
     if isinstance(value, dict | list | tuple):
         value = json.dumps(value, sort_keys=True)
     elif value is None:

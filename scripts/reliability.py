@@ -295,6 +295,8 @@ def old_dataset_files(t: Tally, rng: random.Random, n: int, tmp: Path) -> None:
     Measured, not promised (docs/RELIABILITY.md, "Not promised")."""
     import learning.dataset as ds
 
+    encode, libver_now = ds._encode, ds.LIBVER
+
     def old_encode(value):  # variable-length strings, as written before
         return value.decode() if isinstance(value := encode(value), bytes) else value
 
@@ -302,12 +304,11 @@ def old_dataset_files(t: Tally, rng: random.Random, n: int, tmp: Path) -> None:
     for category, libver in OLD_DATASET_LAYOUTS:
         path = tmp / "old-data.h5"
         path.unlink(missing_ok=True)
-        saved, ds.LIBVER = ds.LIBVER, libver
-        encode, ds._encode = ds._encode, old_encode
+        ds.LIBVER, ds._encode = libver, old_encode
         try:
             _write(path, 40)
         finally:
-            ds.LIBVER, ds._encode = saved, encode
+            ds.LIBVER, ds._encode = libver_now, encode
         raw = path.read_bytes()
         for _ in range(n):
             data, what = _damage(raw, rng)

@@ -270,16 +270,13 @@ def _start_57_within(root: Path, args57, fresh: bool):
 
 
 def _57_child(args57) -> None:
-    from learning.engines import _die_with_parent
-
-    def term(signum, frame):
-        raise KeyboardInterrupt
+    from learning.engines import _die_with_parent, sigterm_as_interrupt
 
     _die_with_parent()
-    signal.signal(signal.SIGTERM, term)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        rc = _run_57(args57)
+        with sigterm_as_interrupt():
+            rc = _run_57(args57)
     except KeyboardInterrupt:
         rc = 130
     sys.stdout.flush()
@@ -289,19 +286,16 @@ def _57_child(args57) -> None:
 def _join_57(proc) -> int:
     """Wait for the 5.7 process; its exit code (0, 2), or 130 / 143 if Ctrl-C or SIGTERM
     ends the wait (5.7 is then stopped; the other cases' results are already written)."""
-    def term(signum, frame):
-        raise KeyboardInterrupt("SIGTERM")
+    from learning.engines import Terminated, sigterm_as_interrupt
 
-    old = signal.signal(signal.SIGTERM, term)
     try:
-        proc.join()
+        with sigterm_as_interrupt():
+            proc.join()
     except KeyboardInterrupt as exc:
         _stop_57(proc)
         print("interrupted: case 5.7 stopped (its emulators closed); the other cases' results "
               "are written", file=sys.stderr)
-        return 143 if str(exc) == "SIGTERM" else 130
-    finally:
-        signal.signal(signal.SIGTERM, old)
+        return 143 if isinstance(exc, Terminated) else 130
     return 0 if proc.exitcode == 0 else (proc.exitcode if proc.exitcode > 0 else 1)
 
 
