@@ -31,13 +31,11 @@ def check_speed(value, limit: int, name: str = "speed") -> int:
     Raises ValueError naming the value otherwise (NaN, infinity, a fraction, out of range,
     a bool or a non-number).
     """
-    if type(value) is int:  # the common case, without the ABC checks below
-        if abs(value) > limit:
-            raise ValueError(f"{name} {value!r} is out of range [-{limit}, {limit}]")
-        return value
-    if isinstance(value, bool) or not isinstance(value, Real):
+    if type(value) is int:  # the common case, without the number-ABC checks
+        ivalue = value
+    elif isinstance(value, bool) or not isinstance(value, Real):
         raise ValueError(f"{name} {value!r} is not an integer speed")
-    if isinstance(value, Integral):
+    elif isinstance(value, Integral):
         ivalue = int(value)
     else:
         f = float(value)
