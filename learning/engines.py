@@ -246,6 +246,31 @@ def _ray():
     return ray
 
 
+# Ray's own settings for a Ray this program starts (never for a cluster it joins):
+# worker_niceness: Ray runs its workers at nice 15 by default so that its daemons always get
+# the CPU before them. Here the workers are the runs, as the pool's workers are, and the pool's
+# run at the caller's priority; at nice 15 they also lose the CPU to every other process of
+# the caller's session (autogroup), e.g. reproduce.py's case 5.7 beside them, and the kernel
+# moves them between the cores several times as often (measured: docs/RESULTS.md, "Ray
+# against the process pool"). A cluster's workers keep what its ``ray start`` set
+# (``RAY_worker_niceness=0 ray start ...``).
+LOCAL_RAY_CONFIG = {"worker_niceness": 0}
+
+
+def start_ray(jobs: int | None = None, address: str | None = None) -> None:
+    """``ray.init``: join the cluster at ``address`` with only the options a running cluster
+    accepts, or start a local Ray of ``jobs`` CPUs (default: the cores) with
+    :data:`LOCAL_RAY_CONFIG`, no dashboard, never a cluster that RAY_ADDRESS happens to name."""
+    ray = _ray()
+    kw: dict = dict(logging_level=logging.WARNING, log_to_driver=False)
+    if address:
+        ray.init(address=address, **kw)
+        return
+    os.environ.pop("RAY_ADDRESS", None)
+    ray.init(address="local", num_cpus=jobs or os.cpu_count() or 1, include_dashboard=False,
+             _system_config=dict(LOCAL_RAY_CONFIG), **kw)
+
+
 _COUNTER_CLS = None
 _TASK = None
 
@@ -298,14 +323,7 @@ class RayEngine(_EngineBase):
         ray = _ray()
         if ray.is_initialized():
             return False
-        kw: dict = dict(logging_level=logging.WARNING, log_to_driver=False)
-        if self.address:  # an existing cluster: no options that only a new one takes
-            ray.init(address=self.address, **kw)
-        else:
-            kw["include_dashboard"] = False
-            # a local Ray, never a cluster that RAY_ADDRESS happens to name
-            os.environ.pop("RAY_ADDRESS", None)
-            ray.init(address="local", num_cpus=self.jobs or os.cpu_count() or 1, **kw)
+        start_ray(self.jobs, self.address)
         return True
 
 

@@ -141,16 +141,11 @@ def run_tune(spec: SweepSpec, out: Path, jobs: int | None, address: str | None,
 
 
 def _start_ray(ray, jobs: int | None, address: str | None) -> None:
-    """Join the cluster at ``address``, or start a local Ray of ``jobs`` CPUs (the cores)."""
-    import logging
+    """Join the cluster at ``address``, or start a local Ray of ``jobs`` CPUs (the cores),
+    as ``reproduce.py --engine ray`` does (:func:`learning.engines.start_ray`)."""
+    from learning.engines import start_ray
 
-    kw: dict = dict(logging_level=logging.WARNING, log_to_driver=False)
-    if address:  # an existing cluster: no options that only a new one takes
-        ray.init(address=address, **kw)
-    else:
-        kw["include_dashboard"] = False
-        os.environ.pop("RAY_ADDRESS", None)
-        ray.init(address="local", num_cpus=jobs or os.cpu_count() or 1, **kw)
+    start_ray(jobs, address)
 
 
 def _tuner(spec: SweepSpec, storage: Path, path: Path, jobs: int | None):
