@@ -41,19 +41,25 @@ _TICK = os.sysconf("SC_CLK_TCK")
 _RAY_AGENTS = ("ray::DashboardA", "ray::RuntimeEnv")  # comm names, truncated to 15 characters
 
 
-def _proc(pid: int) -> tuple[str, int, float, int, str] | None:
-    """(comm, parent pid, user+system CPU [s], start [clock ticks after boot], command line)
-    of a process, None if it is gone."""
+def _proc(pid: int) -> tuple[str, int, float, int] | None:
+    """(comm, parent pid, user+system CPU [s], start [clock ticks after boot]) of a process,
+    None if it is gone."""
     try:
         with open(f"/proc/{pid}/stat") as f:
             stat = f.read()
-        with open(f"/proc/{pid}/cmdline", "rb") as f:
-            cmd = f.read().replace(b"\0", b" ").decode(errors="replace")
     except OSError:
         return None
     comm = stat[stat.index("(") + 1:stat.rindex(")")]
     rest = stat[stat.rindex(")") + 2:].split()
-    return comm, int(rest[1]), (int(rest[11]) + int(rest[12])) / _TICK, int(rest[19]), cmd
+    return comm, int(rest[1]), (int(rest[11]) + int(rest[12])) / _TICK, int(rest[19])
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
 
 
 class CpuMeter:
@@ -62,9 +68,10 @@ class CpuMeter:
     runs (the pool's workers; Ray's worker processes, idle or not) and the engine's other
     processes (Ray's GCS, raylet, agents, monitors, the progress actor; the pool's fork server
     and resource tracker). A process started inside counts from its start; the CPU a process
-    spends in its last ``every`` seconds before it exits is not seen."""
+    spends in its last ``every`` seconds before it exits is not seen. A sample costs about 2 ms
+of CPU of this process (counted in its "driver" CPU)."""
 
-    def __init__(self, every: float = 0.2) -> None:
+    def __init__(self, every: float = 0.5) -> None:
         self.every = every
         self.first: dict[tuple[int, int], float] = {}
         self.last: dict[tuple[int, int], tuple[str, int, float, str]] = {}
@@ -101,10 +108,13 @@ class CpuMeter:
         while todo:
             pid = todo.pop()
             todo.extend(parents.get(pid, []))
-            comm, ppid, cpu, start, cmd = infos[pid]
+            comm, ppid, cpu, start = infos[pid]
             key = (pid, start)
             if key not in self.first:  # born inside: count from its start
                 self.first[key] = cpu if start < self._t0_ticks else 0.0
+                cmd = _cmdline(pid)
+            else:
+                cmd = self.last[key][3]
             self.last[key] = (comm, ppid if ppid != me else 0, cpu, cmd)
 
     def split(self) -> dict[str, float]:
@@ -136,6 +146,8 @@ def one(engine: str, args, tmp: Path, k: int) -> dict:
                        RobotParams(), out, jobs=args.jobs, progress_bar=False,
                        engine="process" if engine == "process" else "ray", resume=False)
     wall = time.perf_counter() - t0
+    if res.get("interrupted"):  # run_case returns what was measured; the benchmark stops
+        raise KeyboardInterrupt
     digest = hashlib.sha256(json.dumps(_strip(res), sort_keys=True).encode()).hexdigest()[:16]
     cpu = meter.split()
     return {"engine": engine, "repeat": k, "wall_s": wall,
@@ -155,7 +167,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     load0 = os.getloadavg()[0]
-    rows = _trials(args, ray)
+    try:
+        rows = _trials(args, ray)
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
     per = _per_engine(rows, args)
     out = _summary(args, per, rows, ray.__version__, load0)
     if args.json:
