@@ -68,6 +68,19 @@ def test_ray_engine_writes_the_same_results_as_the_process_pool(tmp_path):
                 (tmp_path / "process" / case / name).read_bytes()
 
 
+def test_a_local_ray_runs_its_tasks_at_the_callers_priority():
+    # Ray's own default would be nice 15 (worker_niceness), below the process pool's workers
+    code = ("import os\nfrom learning.engines import make_engine\n"
+            "def nice(item, progress):\n    return os.nice(0)\n"
+            "got = {}\nmake_engine('ray', jobs=1).map(nice, [0], done=got.__setitem__)\n"
+            "print(got[0], os.nice(0))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr
+    worker, caller = p.stdout.split()
+    assert worker == caller
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupting_a_ray_run_cancels_its_tasks(tmp_path, sig):
     out = tmp_path / "r"
