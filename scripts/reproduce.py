@@ -24,8 +24,10 @@ pty, over the emulator seeds --seeds on kinematic and dynamic physics (--physics
 and writes OUT/results.json and OUT/fig40_table.md (per point, beside the thesis' Fig. 40).
 
 ``all`` (or ``--cases A,B,...``) runs every case (or those) with one progress bar over all runs,
-each case into OUT/CASE (5.7 with its own defaults, in a process of its own beside the
-others: its Fig. 40 mostly waits on the emulator's real time), and ends with the
+each set of settings once (an old name kept for a preset, such as 5.6-reach = 5.6-nlms, is
+left out of ``all``; ``--cases`` runs it if named), each case into OUT/CASE (5.7 with its
+own defaults, in a process of its own beside the others: its Fig. 40 mostly waits on the
+emulator's real time), and ends with the
 results page of scripts/report.py (OUT/RESULTS.md, ``--report PATH``). Runs whose files are
 complete with the same parameters are not run again, nor is a 5.7 whose results.json exists
 (``--fresh`` to rerun). ``--engine ray`` makes each run a Ray task, on a local Ray or on the
@@ -36,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import json
 import signal
 import sys
 from pathlib import Path
@@ -345,7 +348,7 @@ def _case_names(args) -> list[str]:
         if not names:
             raise ValueError("--cases: give comma-separated case names")
     elif args.case == "all":
-        names = known
+        names = distinct_cases(list(CASES)) + ["5.7"]
     elif args.case is None:
         raise ValueError("give a CASE, all or --cases (see --list)")
     else:
@@ -356,6 +359,21 @@ def _case_names(args) -> list[str]:
     if len(set(names)) != len(names):
         raise ValueError("--cases: a case is named twice")
     return names
+
+
+def distinct_cases(names: list[str]) -> list[str]:
+    """``names`` without the cases that repeat an earlier one in everything but their name
+    and description (an old name kept for a renamed preset, e.g. 5.6-reach = 5.6-nlms: its
+    runs would give the same numbers); ``all`` runs each set of settings once."""
+    seen: dict[str, str] = {}
+    out = []
+    for n in names:
+        key = json.dumps(dict(CASES[n].to_dict(), name=None, description=None), sort_keys=True)
+        if key in seen:
+            continue
+        seen[key] = n
+        out.append(n)
+    return out
 
 
 def _summary_line(plan, results: dict) -> None:

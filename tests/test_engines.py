@@ -127,6 +127,16 @@ def test_complete_runs_are_not_run_again(small_runs, tmp_path):
     assert _numbers(again) == _numbers(first)  # the rerun run made the same numbers
 
 
+def test_all_runs_each_set_of_settings_once():
+    reproduce = script("reproduce")
+    names = reproduce.distinct_cases(list(CASES))
+    assert "5.6-nlms" in names and "5.6-reach" not in names  # 5.6-reach = 5.6-nlms
+    assert len(names) == len(CASES) - 1
+    keys = {json.dumps(dict(CASES[n].to_dict(), name=None, description=None), sort_keys=True)
+            for n in names}
+    assert len(keys) == len(names)
+
+
 def test_bad_case_lists_are_one_line_errors(tmp_path, capsys, monkeypatch):
     reproduce = script("reproduce")
     for args in (["--cases", "5.3,nope"], ["all", "--cases", "5.3"], ["--cases", "5.3,5.3"],
