@@ -10,6 +10,8 @@ import numpy as np
 
 from khepera.kinematics import wrap_angle
 
+_TWO_PI = 2 * np.pi
+
 
 class Lattice:
     """An X x Y lattice: coordinates, squared lattice distances and Gaussian neighbourhoods."""
@@ -81,21 +83,28 @@ def winner(w: np.ndarray, u, K: int, b: float, g: float) -> int:
     """
     da = w[:, 1] - float(u[1])
     da += np.pi
-    np.mod(da, 2 * np.pi, out=da)
+    np.mod(da, _TWO_PI, out=da)
     da -= np.pi
     np.abs(da, out=da)  # |a_r - a| wrapped
-    dd = w[:, 0] - float(u[0])
+    q2 = w[:, 0] - float(u[0])
+    q2 *= q2
+    if b != 1.0:
+        q2 *= b
+    ga = da * da
+    ga *= g
+    q2 += ga  # eq. 11 (squared): b (d_r - d)^2 + g (a_r - a)^2
     if K >= len(w):  # every neuron is a candidate (eq. 9 selects all): no selection needed
-        return int(np.argmin(b * (dd * dd) + g * (da * da)))
-    thr = np.partition(da, K - 1)[K - 1]  # eq. 9: the K-th smallest angle difference
+        return int(q2.argmin())
+    part = da.copy()
+    part.partition(K - 1)
+    thr = part[K - 1]  # eq. 9: the K-th smallest angle difference
     mask = da <= thr
     if np.count_nonzero(mask) > K:  # ties at the threshold: keep the lowest indices
         cand = np.flatnonzero(mask)
         less = da[cand] < thr
         mask[cand[~less][K - np.count_nonzero(less):]] = False
-    q2 = b * (dd * dd) + g * (da * da)  # eq. 11 (squared)
     q2[~mask] = np.inf
-    return int(np.argmin(q2))  # eq. 10
+    return int(q2.argmin())  # eq. 10
 
 
 def winners(w: np.ndarray, U: np.ndarray, K: int, b: float, g: float) -> np.ndarray:

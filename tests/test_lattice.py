@@ -39,3 +39,24 @@ def test_batch_winners_agree_with_the_single_rule():
     U[:20, 1] = 0.5
     got = winners(w, U, 7, 1.0, 0.1)
     assert got.tolist() == [winner(w, u, 7, 1.0, 0.1) for u in U]
+
+
+def _winner_by_the_book(w, u, K, b, g):
+    """Eqs. 9-11 written out: sort by wrapped angle difference (stable: ties to the lower
+    index), keep K, smallest b dd^2 + g da^2 (ties to the lower index)."""
+    da = [abs((a - u[1] + math.pi) % (2 * math.pi) - math.pi) for a in w[:, 1]]
+    keep = sorted(range(len(w)), key=lambda r: da[r])[:K]
+    q2 = {r: b * (w[r, 0] - u[0]) ** 2 + g * da[r] ** 2 for r in keep}
+    return min(sorted(keep), key=lambda r: q2[r])
+
+
+def test_winner_equals_the_rule_written_out_with_ties_and_weights():
+    rng = np.random.default_rng(7)
+    for _ in range(400):
+        N = int(rng.choice([5, 12, 40]))
+        w = np.stack([rng.choice([0.05, 0.1, rng.uniform(0, 0.2)], N),
+                      rng.choice([-1.0, 0.0, 0.5, rng.uniform(-3, 3)], N)], 1)
+        u = (float(rng.choice([0.05, rng.uniform(0, 0.2)])), float(rng.uniform(-4, 4)))
+        K = int(rng.integers(1, N + 3))  # K >= N too: every neuron a candidate
+        b, g = float(rng.choice([1.0, 0.3])), float(rng.choice([0.1, 1.0]))
+        assert winner(w, u, K, b, g) == _winner_by_the_book(w, u, K, b, g)
