@@ -149,7 +149,9 @@ def fast_winners(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float) -> np
     swv = np.lib.stride_tricks.sliding_window_view
     av = wrap_angle(V[:, 1])
     ins = np.searchsorted(a_sorted, av)  # a_sorted[ins - 1] < av <= a_sorted[ins]
-    da = np.abs(swv(a_ext, 2 * P)[ins] - av[:, None])  # window: P left, then P right
+    da = swv(a_ext, 2 * P)[ins]  # window: P left, then P right
+    da -= av[:, None]
+    np.abs(da, out=da)
     left = da[:, P - 1::-1]  # left[:, j]: the (j+1)-th neuron to the left, increasing in j
     right = da[:, P:]  # right[:, j]: the (j+1)-th to the right, increasing in j
     p = np.count_nonzero(left[:, :K] < right[:, K - 1::-1], axis=1)  # taken from the left
@@ -160,13 +162,23 @@ def fast_winners(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float) -> np
     nxt = np.minimum(left[rows, p], right[rows, K - p])  # the best neurons left out
     tie = nxt <= thr
     start = ins + P - p  # the K-run in a_ext coordinates
-    run_a = swv(a_ext, K)[start]
-    run_d = swv(w[idx, 0], K)[start]
-    dda = run_a - av[:, None]
-    dd = run_d - V[:, 0, None]
-    q2 = b * dd * dd + g * dda * dda
-    best = np.min(q2, axis=1, keepdims=True)
-    s = np.min(np.where(q2 == best, swv(idx, K)[start], N), axis=1)  # ties in Q: lowest index
+    dda = swv(a_ext, K)[start]
+    dda -= av[:, None]
+    dd = swv(w[idx, 0], K)[start]
+    dd -= V[:, 0, None]
+    q2 = dd if b == 1.0 else b * dd  # q2 = b dd dd + g dda dda, as ((b dd) dd) + ((g dda) dda)
+    q2 *= dd
+    dda2 = dda * g
+    dda2 *= dda
+    q2 += dda2
+    j = q2.argmin(axis=1)
+    best = q2[rows, j]
+    s = idx[start + j]
+    multi = np.count_nonzero(q2 == best[:, None], axis=1) > 1
+    if multi.any():  # ties in Q: the lowest index
+        q2m = q2[multi]
+        s[multi] = np.min(np.where(q2m == best[multi, None], swv(idx, K)[start[multi]], N),
+                          axis=1)
     if tie.any():
         s[tie] = winners(w, V[tie], K, b, g)
     return s

@@ -133,9 +133,12 @@ def test_fast_winners_equal_the_lattice_rule():
     rand = np.column_stack([rng.uniform(0, 0.16, 225), rng.uniform(-3.3, 3.3, 225)])
     ties = grid.copy()
     ties[:, 1] = np.round(ties[:, 1], 1)  # many equal angles
-    for w in (grid, rand, ties):
+    dups = rand.copy()
+    dups[100:200] = dups[:100]  # equal Q: the lower index wins
+    for w in (grid, rand, ties, dups):
         for K in (1, 7, 15):
-            assert np.array_equal(fast_winners(w, V, K, 1.0, 0.1), winners(w, V, K, 1.0, 0.1))
+            for b in (1.0, 0.5):
+                assert np.array_equal(fast_winners(w, V, K, b, 0.1), winners(w, V, K, b, 0.1))
 
 
 def test_angle_means_wrap_at_the_seam():
