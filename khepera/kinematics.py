@@ -27,9 +27,15 @@ def wrap_angle(a):
     if isinstance(a, float | int):  # one angle: Python's float % is np.mod's rule, bit for bit
         w = (float(a) + math.pi) % _TWO_PI - math.pi
         return math.pi if w == -math.pi else w
-    w = np.mod(np.asarray(a, dtype=float) + np.pi, 2 * np.pi) - np.pi
-    w = np.where(w == -np.pi, np.pi, w)
-    return float(w) if np.ndim(w) == 0 else w
+    w = np.array(a, dtype=float)
+    if w.ndim == 0:
+        w = float(np.mod(w + np.pi, 2 * np.pi) - np.pi)
+        return math.pi if w == -math.pi else w
+    w += np.pi  # (in place on the copy: the same operations as np.mod(a + pi, 2 pi) - pi)
+    np.mod(w, _TWO_PI, out=w)
+    w -= np.pi
+    w[w == -np.pi] = np.pi
+    return w
 
 
 def integrate(pose: tuple[float, float, float], v_left: float, v_right: float, dt: float,
