@@ -48,8 +48,7 @@ def run_case(world: str, physics: str, steps: int, step_s: float, params, seed: 
         for i in range(steps):
             c = cmds[i] + avoidance(prox)
             lim = params.speed_limit
-            robot.set_speeds(int(np.clip(round(c[0]), -lim, lim)),
-                             int(np.clip(round(c[1]), -lim, lim)))
+            robot.set_speeds(min(max(round(c[0]), -lim), lim), min(max(round(c[1]), -lim), lim))
             robot.advance(step_s)
             prox = robot.read_proximity()
             stuck = stuck + 1 if robot.blocked else 0
