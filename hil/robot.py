@@ -17,6 +17,7 @@ step), and the target vector from the pose integrated the same way.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import math
 import signal
@@ -61,6 +62,13 @@ class KheperaRobot(Robot):
         self.max_speed = max_speed
         self.time_scale = float(time_scale)
         self.speeds = (0, 0)
+        # (speeds, robot seconds) of every speed setting that ran and was replaced by another
+        # D: its duration as the client saw it, from its D's send to the next D's send (the
+        # robot takes each D on arrival; equal wire times cancel). A step that ran long (a
+        # busy host woke the client late) shows here; hil_test's one-step test repeats it.
+        self.segments: collections.deque[tuple[tuple[int, int], float]] = collections.deque(
+            maxlen=10000)
+        self._sent_at = None  # monotonic time the current speeds' D was sent
         self._t0 = time.monotonic()
         self._closed = False
         self._stopped = False  # True once D,0,0 was sent and no other speed since
@@ -109,7 +117,11 @@ class KheperaRobot(Robot):
         right = check_speed(right, self.max_speed, "right speed")
         if (left, right) != (0, 0):
             self._stopped = False  # before sending: an interrupt mid-query must still stop
+        sent = time.monotonic()
         self._query("D", left, right)
+        if self.speeds != (0, 0) and self._sent_at is not None:
+            self.segments.append((self.speeds, (sent - self._sent_at) * self.time_scale))
+        self._sent_at = sent
         self.speeds = (left, right)
         self._stopped = (left, right) == (0, 0)
 

@@ -124,8 +124,11 @@ def run_fig40(models: dict[str, str], seeds: list[int], physics: list[str], spee
                 g = res["groups"]
                 runs.append({"controller": name, "model": path, "physics": ph, "seed": seed,
                              "groups": g, "rows": res["rows"]})
+                rep = sum(r.get("retries", 0) for r in res["rows"])
+                late = sum(not r.get("timing_ok", True) for r in res["rows"])
                 log(f"{ph:9} seed {seed} {name:>14}: MPE long {g['long']['mpe']:.4f}  "
-                    f"short {g['short']['mpe']:.4f}  ({time.monotonic() - t0:.1f} s)")
+                    f"short {g['short']['mpe']:.4f}  ({time.monotonic() - t0:.1f} s"
+                    + (f"; {rep} points repeated, {late} still late" if rep else "") + ")")
     summary = summarise(runs, list(controllers), physics)
     return {"parameters": {"models": models, "seeds": seeds, "physics": physics,
                            "speedup": speedup, "feedback": feedback, "behind": behind,
@@ -152,6 +155,9 @@ def summarise(runs: list[dict], names: list[str], physics: list[str]) -> dict:
                 points.append({"d": row["d"], "a": row["a"], "error": float(np.mean(errs)),
                                "c_left": row["c_left"], "c_right": row["c_right"]})
             entry["points"] = points
+            rows = [row for r in mine for row in r["rows"]]
+            entry["points_repeated"] = sum(row.get("retries", 0) > 0 for row in rows)
+            entry["points_late"] = sum(not row.get("timing_ok", True) for row in rows)
             out[ph][name] = entry
         if "floor" in out[ph]:
             fl = out[ph]["floor"]

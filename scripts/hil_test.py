@@ -61,7 +61,8 @@ THESIS_MPE = {"long": {"online": 0.0105, "batch": 0.0166},
               "short": {"online": 0.0180, "batch": 0.0145}}
 LONG_D = 0.1 - 1e-9  # m, the boundary of Fig. 40's two groups
 ROW_FIELDS = ("d", "a", "target_x", "target_y", "steps", "arrived", "c_left", "c_right",
-              "est_x", "est_y", "est_theta", "error", "enc_left", "enc_right")
+              "est_x", "est_y", "est_theta", "error", "enc_left", "enc_right", "retries",
+              "timing_ok")
 
 
 # -- input ----------------------------------------------------------------------------------
@@ -122,6 +123,7 @@ def run_target(robot: KheperaRobot, sensors: OdometrySensors, controller, d: flo
 
     robot.reset_encoders(0, 0)
     sensors.reset()
+    robot.segments.clear()
     target = (d * math.cos(a), d * math.sin(a))
     first = None
 
@@ -140,7 +142,28 @@ def run_target(robot: KheperaRobot, sensors: OdometrySensors, controller, d: flo
             "steps": end.leg_steps, "arrived": end.kind == "arrived", "c_left": first[0],
             "c_right": first[1], "est_x": x, "est_y": y, "est_theta": th,
             "error": math.hypot(x - target[0], y - target[1]),
-            "enc_left": enc[0], "enc_right": enc[1]}
+            "enc_left": enc[0], "enc_right": enc[1],
+            "step_s": [round(s, 4) for _, s in robot.segments]}
+
+
+def run_point(robot: KheperaRobot, sensors: OdometrySensors, controller, d: float, a: float,
+              t: float, feedback: int, settle: float, max_overrun: float,
+              overrun_retries: int) -> dict:
+    """:func:`run_target`, repeated (from where the robot then is: the target is relative)
+    while a step ran more than ``max_overrun`` x t longer than t, at most ``overrun_retries``
+    times. A step runs long when the client sends the stop late (a busy host); the robot
+    then travels further than the map asked for, an error of the host, not of the map. The
+    row records the steps' durations (``step_s``, robot seconds), the repeats (``retries``)
+    and whether its steps kept to t (``timing_ok``)."""
+    retries = 0
+    while True:
+        row = run_target(robot, sensors, controller, d, a, t, feedback, settle)
+        late = [s for s in row["step_s"] if s > t * (1.0 + max_overrun)]
+        if not late or retries == overrun_retries:
+            break
+        retries += 1
+    row.update(retries=retries, timing_ok=not late)
+    return row
 
 
 def group_means(rows: list[dict]) -> dict:
@@ -272,6 +295,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--t", type=float, default=1.024, help="step duration [s]")
     ap.add_argument("--settle", type=float, default=0.05,
                     help="wait after stopping before reading the encoders [s]")
+    ap.add_argument("--max-overrun", type=float, default=0.05, metavar="FRACTION",
+                    help="one-step test: repeat a point whose step ran more than this "
+                         "fraction longer than --t (the stop was sent late; default 0.05)")
+    ap.add_argument("--overrun-retries", type=int, default=2, metavar="N",
+                    help="one-step test: repeats of a point that ran long (default 2)")
     ap.add_argument("--max-speed", type=int, default=20, help="refuse |speed| above this [units]")
     ap.add_argument("--timeout", type=float, default=0.5, help="reply timeout [s]")
     ap.add_argument("--retries", type=int, default=3)
@@ -309,6 +337,10 @@ def check_args(args) -> None:
         raise ValueError(f"--t {args.t}: must be > 0 s")
     if not (math.isfinite(args.speedup) and args.speedup > 0):
         raise ValueError(f"--speedup {args.speedup}: must be > 0")
+    if not (math.isfinite(args.max_overrun) and args.max_overrun >= 0):
+        raise ValueError(f"--max-overrun {args.max_overrun}: must be a fraction >= 0")
+    if not 0 <= args.overrun_retries <= 20:
+        raise ValueError(f"--overrun-retries {args.overrun_retries}: must be in 0..20")
     if not 1 <= args.max_speed <= SERCOM_SPEED_LIMIT:
         raise ValueError(f"--max-speed {args.max_speed}: must be in 1..{SERCOM_SPEED_LIMIT}")
     if args.babble is not None and (args.babble < 1 or not args.babble_out):
@@ -472,6 +504,7 @@ def run(args, log=print) -> dict:
                   "behind": args.behind, "robot": args.robot, "points": args.points,
                   "feedback": args.feedback, "baud": args.baud, "t": args.t,
                   "settle": args.settle, "max_speed": args.max_speed, "speedup": args.speedup,
+                  "max_overrun": args.max_overrun, "overrun_retries": args.overrun_retries,
                   "seed": args.seed, "software_version": __version__}
     link = SerComLink(args.port, baud=args.baud, timeout=args.timeout, retries=args.retries)
     robot = KheperaRobot(link, max_speed=args.max_speed, time_scale=args.speedup)
@@ -487,8 +520,9 @@ def run(args, log=print) -> dict:
             elif args.learn is not None:
                 result["learn"] = _learn_session(robot, sensors, som, args, parameters, log)
             else:
-                result["rows"] = [run_target(robot, sensors, controller, d, a, args.t,
-                                             args.feedback, args.settle) for d, a in points]
+                result["rows"] = [run_point(robot, sensors, controller, d, a, args.t,
+                                            args.feedback, args.settle, args.max_overrun,
+                                            args.overrun_retries) for d, a in points]
                 result["groups"] = group_means(result["rows"])
                 log(format_table(result["rows"], result["groups"]))
     finally:

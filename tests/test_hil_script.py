@@ -107,6 +107,27 @@ def test_feedback_run_over_tcp_csv(emulator, model, tmp_path):
     assert len(rows) == 2 and all(1 <= int(r["steps"]) <= 4 for r in rows)
 
 
+def test_points_whose_step_ran_long_are_repeated(emulator, model, tmp_path):
+    # every step runs a little longer than t (the stop follows the sleep), so with no
+    # tolerance every point is repeated up to the limit and stays marked late
+    url = emulator("--pty")
+    points = tmp_path / "points.csv"
+    points.write_text("d,a\n0.08,0.5\n0.12,-1.0\n")
+    out = tmp_path / "late.json"
+    run = hil_test("--port", url, "--model", str(model), "--speedup", SPEEDUP, "--points",
+                   str(points), "--max-overrun", "0", "--overrun-retries", "1", "--out", str(out))
+    assert run.returncode == 0, run.stderr
+    result = json.loads(out.read_text())
+    assert result["parameters"]["max_overrun"] == 0.0
+    for r in result["rows"]:
+        assert r["retries"] == 1 and r["timing_ok"] is False
+        assert len(r["step_s"]) == r["steps"] == 1
+        assert 1.024 < r["step_s"][0] < 1.024 * 1.5  # robot seconds the step ran
+    run = hil_test("--port", url, "--model", str(model), "--speedup", SPEEDUP, "--points",
+                   str(points), "--max-overrun", "-1", "--out", str(out))
+    assert run.returncode == 2 and run.stderr.startswith("error: --max-overrun")
+
+
 def test_learn_checkpoints_and_babble(emulator, model, tmp_path):
     url = emulator("--listen", "127.0.0.1:0")
     ckpt = tmp_path / "learned.h5"
