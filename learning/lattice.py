@@ -10,6 +10,8 @@ import numpy as np
 
 from khepera.kinematics import wrap_angle
 
+_TWO_PI = 2 * np.pi
+
 
 class Lattice:
     """An X x Y lattice: coordinates, squared lattice distances and Gaussian neighbourhoods."""
@@ -81,21 +83,28 @@ def winner(w: np.ndarray, u, K: int, b: float, g: float) -> int:
     """
     da = w[:, 1] - float(u[1])
     da += np.pi
-    np.mod(da, 2 * np.pi, out=da)
+    np.mod(da, _TWO_PI, out=da)
     da -= np.pi
     np.abs(da, out=da)  # |a_r - a| wrapped
-    dd = w[:, 0] - float(u[0])
+    q2 = w[:, 0] - float(u[0])
+    q2 *= q2
+    if b != 1.0:
+        q2 *= b
+    ga = da * da
+    ga *= g
+    q2 += ga  # eq. 11 (squared): b (d_r - d)^2 + g (a_r - a)^2
     if K >= len(w):  # every neuron is a candidate (eq. 9 selects all): no selection needed
-        return int(np.argmin(b * (dd * dd) + g * (da * da)))
-    thr = np.partition(da, K - 1)[K - 1]  # eq. 9: the K-th smallest angle difference
+        return int(q2.argmin())
+    part = da.copy()
+    part.partition(K - 1)
+    thr = part[K - 1]  # eq. 9: the K-th smallest angle difference
     mask = da <= thr
     if np.count_nonzero(mask) > K:  # ties at the threshold: keep the lowest indices
         cand = np.flatnonzero(mask)
         less = da[cand] < thr
         mask[cand[~less][K - np.count_nonzero(less):]] = False
-    q2 = b * (dd * dd) + g * (da * da)  # eq. 11 (squared)
     q2[~mask] = np.inf
-    return int(np.argmin(q2))  # eq. 10
+    return int(q2.argmin())  # eq. 10
 
 
 def winners(w: np.ndarray, U: np.ndarray, K: int, b: float, g: float) -> np.ndarray:
@@ -140,7 +149,9 @@ def fast_winners(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float) -> np
     swv = np.lib.stride_tricks.sliding_window_view
     av = wrap_angle(V[:, 1])
     ins = np.searchsorted(a_sorted, av)  # a_sorted[ins - 1] < av <= a_sorted[ins]
-    da = np.abs(swv(a_ext, 2 * P)[ins] - av[:, None])  # window: P left, then P right
+    da = swv(a_ext, 2 * P)[ins]  # window: P left, then P right
+    da -= av[:, None]
+    np.abs(da, out=da)
     left = da[:, P - 1::-1]  # left[:, j]: the (j+1)-th neuron to the left, increasing in j
     right = da[:, P:]  # right[:, j]: the (j+1)-th to the right, increasing in j
     p = np.count_nonzero(left[:, :K] < right[:, K - 1::-1], axis=1)  # taken from the left
@@ -151,13 +162,23 @@ def fast_winners(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float) -> np
     nxt = np.minimum(left[rows, p], right[rows, K - p])  # the best neurons left out
     tie = nxt <= thr
     start = ins + P - p  # the K-run in a_ext coordinates
-    run_a = swv(a_ext, K)[start]
-    run_d = swv(w[idx, 0], K)[start]
-    dda = run_a - av[:, None]
-    dd = run_d - V[:, 0, None]
-    q2 = b * dd * dd + g * dda * dda
-    best = np.min(q2, axis=1, keepdims=True)
-    s = np.min(np.where(q2 == best, swv(idx, K)[start], N), axis=1)  # ties in Q: lowest index
+    dda = swv(a_ext, K)[start]
+    dda -= av[:, None]
+    dd = swv(w[idx, 0], K)[start]
+    dd -= V[:, 0, None]
+    q2 = dd if b == 1.0 else b * dd  # q2 = b dd dd + g dda dda, as ((b dd) dd) + ((g dda) dda)
+    q2 *= dd
+    dda2 = dda * g
+    dda2 *= dda
+    q2 += dda2
+    j = q2.argmin(axis=1)
+    best = q2[rows, j]
+    s = idx[start + j]
+    multi = np.count_nonzero(q2 == best[:, None], axis=1) > 1
+    if multi.any():  # ties in Q: the lowest index
+        q2m = q2[multi]
+        s[multi] = np.min(np.where(q2m == best[multi, None], swv(idx, K)[start[multi]], N),
+                          axis=1)
     if tie.any():
         s[tie] = winners(w, V[tie], K, b, g)
     return s
