@@ -149,17 +149,31 @@ def fast_winners(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float) -> np
     swv = np.lib.stride_tricks.sliding_window_view
     av = wrap_angle(V[:, 1])
     ins = np.searchsorted(a_sorted, av)  # a_sorted[ins - 1] < av <= a_sorted[ins]
-    da = swv(a_ext, 2 * P)[ins]  # window: P left, then P right
-    da -= av[:, None]
-    np.abs(da, out=da)
-    left = da[:, P - 1::-1]  # left[:, j]: the (j+1)-th neuron to the left, increasing in j
-    right = da[:, P:]  # right[:, j]: the (j+1)-th to the right, increasing in j
-    p = np.count_nonzero(left[:, :K] < right[:, K - 1::-1], axis=1)  # taken from the left
+    base = ins + P  # a_ext[base + j]: the (j+1)-th neuron to the right, a_ext[base - 1 - j]
+    # the (j+1)-th to the left; their angle differences grow with j on both sides
+
+    def left(j):
+        return np.abs(a_ext[base - 1 - j] - av)
+
+    def right(j):
+        return np.abs(a_ext[base + j] - av)
+
+    # p (taken from the left) = #{j < K: left(j) < right(K - 1 - j)}: the test is true for
+    # j < p and false from p on (left grows, right(K - 1 - j) shrinks), so a binary search
+    lo = np.zeros(len(V), dtype=np.intp)
+    hi = np.full(len(V), K, dtype=np.intp)
+    for _ in range(K.bit_length()):  # K + 1 possible answers
+        mid = np.minimum((lo + hi) >> 1, K - 1)
+        active = lo < hi
+        true = left(mid) < right(K - 1 - mid)
+        lo = np.where(active & true, mid + 1, lo)
+        hi = np.where(active & ~true, mid, hi)
+    p = lo
     rows = np.arange(len(V))
     inf = np.full(len(V), np.inf)
-    thr = np.maximum(np.where(p > 0, left[rows, np.maximum(p - 1, 0)], -inf),
-                     np.where(p < K, right[rows, np.maximum(K - p - 1, 0)], -inf))
-    nxt = np.minimum(left[rows, p], right[rows, K - p])  # the best neurons left out
+    thr = np.maximum(np.where(p > 0, left(np.maximum(p - 1, 0)), -inf),
+                     np.where(p < K, right(np.maximum(K - p - 1, 0)), -inf))
+    nxt = np.minimum(left(p), right(K - p))  # the best neurons left out
     tie = nxt <= thr
     start = ins + P - p  # the K-run in a_ext coordinates
     dda = swv(a_ext, K)[start]
