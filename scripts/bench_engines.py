@@ -29,8 +29,8 @@ from fingerprint import _strip  # results.json without wall times (scripts/ is o
 
 from khepera import __version__
 from khepera.params import RobotParams
-from learning.experiment import run_case
 from learning.presets import CASES
+from learning.runs import run_case
 
 
 def one(engine: str, args, tmp: Path, k: int) -> dict:

@@ -37,8 +37,8 @@ def _load(name: str):
 
 def _train_case(name: str, steps: int, seed: int, physics: str, robot, out: Path,
                 jobs, progress: bool) -> str:
-    from learning.experiment import run_case
     from learning.presets import CASES
+    from learning.runs import run_case
 
     if name not in CASES:
         raise ValueError(f"unknown case {name!r} (known: {', '.join(CASES)})")

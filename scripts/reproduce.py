@@ -50,9 +50,10 @@ from khepera.config import LIMITS, check_int, check_seed
 from khepera.params import parse_overrides
 from learning.animate import frame_interval, write_animation
 from learning.engines import ENGINES, make_engine
-from learning.experiment import apply_settings, check_speeds, plan_case, run_plans
+from learning.experiment import apply_settings, check_speeds
 from learning.plots import plot_curves, plot_lattice, plot_trajectory
 from learning.presets import CASES
+from learning.runs import plan_case, run_plans
 
 
 class _Job(NamedTuple):

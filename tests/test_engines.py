@@ -11,8 +11,9 @@ import pytest
 
 from khepera.params import RobotParams
 from learning.engines import ProcessEngine, make_engine
-from learning.experiment import RunConfig, apply_settings, run_one, run_task
+from learning.experiment import RunConfig, apply_settings, run_one
 from learning.presets import CASES
+from learning.runs import run_task
 
 ROOT = Path(__file__).resolve().parents[1]
 REPRODUCE = ROOT / "scripts" / "reproduce.py"
