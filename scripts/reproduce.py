@@ -369,7 +369,8 @@ def distinct_cases(names: list[str]) -> list[str]:
     seen: dict[str, str] = {}
     out = []
     for n in names:
-        key = json.dumps(dict(CASES[n].to_dict(), name=None, description=None), sort_keys=True)
+        key = json.dumps(dict(CASES[n].to_dict(), name=None, description=None), sort_keys=True,
+                         default=str)
         if key in seen:
             continue
         seen[key] = n
