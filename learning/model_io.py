@@ -117,7 +117,7 @@ def _param_from_attr(name: str, kind, raw, where: str):
 # SOMParams fields added after format version 1 was fixed, each defaulting to the behaviour
 # files without it were made with; a file that lacks one loads with the default.
 ADDED_PARAMETERS = frozenset({"angle_rule", "span_gap", "behind_rule", "reverse_angle",
-                              "rls_prior"})
+                              "rls_prior", "fwd_rate", "fwd_leak"})
 
 
 def load_model(path) -> ExtendedSOM:

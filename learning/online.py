@@ -26,13 +26,35 @@ a ~ 1 rad, so the distance column of M learns ~100 times slower than the angle c
   gradient rules, the directions the samples hardly excite (the distance column, for samples
   of nearly one chord) are fitted as soon as the samples span them (issue 10: the online map's
   M was ~half the true distance gain at large angles).
+- "fnlms": normalised LMS on the FORWARD model, per neuron (issue 10). The map keeps one global
+  forward model G (2 x 2, v' ~ G c, the exponentially weighted least-squares fit of all
+  samples: running moments A_G, B_G) and per neuron a correction D_r, its forward model being
+  F_r = G + D_r. For a sample (v, c), v_hat = S G c the displacement G predicts (noise-free:
+  a function of c only) and s_f its winner (eqs. 9-11):
+      e_r  = v' - F_r c
+      D_r += eta' rho h_sigma'(r, s_f) [e_r c^T / (eps + c^T c) - lambda D_r]
+      A_G  = (1 - mu) A_G + mu c c^T,  B_G = (1 - mu) B_G + mu v' c^T,  G = B_G A_G^-1
+      M_r  = F_r^-1 S^-1                (the inverse of the forward model: c = M_r v)
+  (eq. 27's neighbourhood and rate, eq. 29's normalised error form with the roles of v and c
+  exchanged; lambda = ``fwd_leak``, mu = ``fwd_rate``.) Why: the robot executes c with noise,
+  so v is the noisy one of a sample. NLMS of c on v converges to E[c | v], which leans towards
+  the full-speed commands most homing samples hold (the map commands too much just short of a
+  full step), and assigning the sample by its noisy v biases any per-neuron fit; NLMS of v on
+  c, the sample assigned by a function of c, converges to the unbiased forward model. NLMS
+  moves only along the commands a neuron's samples hold (nearly one direction per neuron:
+  straight moves excite c_L + c_R, hardly c_R - c_L); the other direction of F_r stays at the
+  global model G, which all samples together determine, instead of at a random start. The
+  same fit in batch form: :func:`learning.batch.forward_M`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-M_RULES = ("lms", "scaled", "nlms", "rls")
+M_RULES = ("lms", "scaled", "nlms", "rls", "fnlms")
+# Rule "fnlms": M_r = F_r^-1 S^-1 only where cond(F_r) < FNLMS_COND (a robot's F has ~2-3).
+FNLMS_COND = 100.0
+_INV_ORDER = np.array([3, 1, 2, 0])  # F^-1 of a 2 x 2 F, flat: (F11, -F01, -F10, F00) / det
 
 
 def update_w(w: np.ndarray, s: int, v: np.ndarray, eta: float, h: np.ndarray | None) -> None:
@@ -48,7 +70,7 @@ def m_preconditioner(rule: str, d_scale: float) -> np.ndarray:
     """Diagonal P of the M rule: ones for "lms", (1/d_scale^2, 1) for "scaled" and "nlms"."""
     if rule == "lms":
         return np.ones(2)
-    if rule in ("scaled", "nlms", "rls"):
+    if rule in ("scaled", "nlms", "rls", "fnlms"):
         return np.array([1.0 / (d_scale * d_scale), 1.0])
     raise ValueError(f"m_rule {rule!r} must be one of {', '.join(M_RULES)}")
 
@@ -111,3 +133,83 @@ def update_M_rls(M: np.ndarray, A: np.ndarray, B: np.ndarray, s: int, v: np.ndar
     # M' lhs = rhs  ->  M' = rhs lhs^-1 (lhs symmetric)
     Mnew = np.linalg.solve(lhs, np.swapaxes(rhs, 1, 2))
     M[idx] = np.swapaxes(Mnew, 1, 2) / scale[None, None, :]
+
+
+def fnlms_init(M: np.ndarray, w: np.ndarray, d_scale: float, cmin: float, cmax: float,
+               fresh: bool) -> list:
+    """State [D, A_G, B_G, G] of rule "fnlms" for a map with M (N, 2, 2), w (N, 2) [m, rad].
+
+    ``fresh`` (a map that has learned nothing): all zero, the model of a robot never seen; M
+    stays as it is (random) until a neuron's F_r is well conditioned. Else the moments are
+    those of the map's own neurons (c_r = M_r w_r clipped to [cmin, cmax], v'_r = S^-1 w_r), G
+    their least-squares fit, and D_r = (M_r S)^-1 - G, so that F_r is the forward model the
+    current M is the inverse of (D_r = 0 where M_r S is ill conditioned): a trained map acts
+    as before."""
+    n = len(M)
+    if fresh:
+        return [np.zeros((n, 2, 2)), np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 2))]
+    S = np.array([d_scale, 1.0])
+    C = np.clip(np.einsum("rij,rj->ri", M, w), cmin, cmax)
+    A, B = C.T @ C / n, (w / S).T @ C / n
+    G = _global_model(A, B)
+    MS = M * S[None, None, :]
+    ok = np.linalg.cond(MS) < FNLMS_COND
+    D = np.zeros((n, 2, 2))
+    D[ok] = np.linalg.inv(MS[ok]) - G
+    return [D, A, B, G]
+
+
+def _global_model(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """G = B A^-1 (2 x 2, A symmetric), with a ridge of 1e-9 x tr A against a singular A;
+    zero while A is (no sample yet)."""
+    lam = 1e-9 * float(A[0, 0] + A[1, 1])
+    a00, a01, a11 = float(A[0, 0]) + lam, float(A[0, 1]), float(A[1, 1]) + lam
+    det = a00 * a11 - a01 * a01
+    r = 1.0 / det if det > 0.0 else 0.0
+    i00, i01, i11 = a11 * r, -a01 * r, a00 * r  # A^-1
+    b = B.tolist()
+    return np.array([[b[0][0] * i00 + b[0][1] * i01, b[0][0] * i01 + b[0][1] * i11],
+                     [b[1][0] * i00 + b[1][1] * i01, b[1][0] * i01 + b[1][1] * i11]])
+
+
+def fnlms_predict(G: np.ndarray, c: np.ndarray, d_scale: float) -> np.ndarray:
+    """v_hat = S G c [m, rad]: the displacement the global forward model predicts for c."""
+    return (G @ c) * np.array([d_scale, 1.0])
+
+
+def update_M_fnlms(M: np.ndarray, state: list, v: np.ndarray, c: np.ndarray, gain: float,
+                   h: np.ndarray, d_scale: float, rate: float, leak: float,
+                   eps: float = 1e-6) -> None:
+    """Rule "fnlms" in place on M (N, 2, 2) and ``state`` [D, A_G, B_G, G]
+    (:func:`fnlms_init`) for the sample (v, c); ``h`` (N,) the neighbourhood around the
+    winner s_f of :func:`fnlms_predict` with the current G (one-hot for the single-neuron
+    update), ``gain`` = eta'(t) * rho, ``rate`` mu, ``leak`` lambda (see the module
+    docstring). Neurons with h_r < 1e-3 are not touched; a neuron whose new F_r is ill
+    conditioned (cond >= FNLMS_COND: no robot's) keeps its M_r."""
+    D, A, B, G = state
+    c0, c1 = float(c[0]), float(c[1])
+    v0, v1 = float(v[0]) / d_scale, float(v[1])  # v' = S^-1 v
+    n = len(D)
+    idx = np.flatnonzero(h >= 1e-3)
+    k = gain * h[idx]
+    D4, M4 = D.reshape(n, 4), M.reshape(n, 4)  # flat rows (X00, X01, X10, X11)
+    Ct = np.array([[c0, c1, 0.0, 0.0], [0.0, 0.0, c0, c1]])  # F4 @ Ct.T = F c; e @ Ct = e c^T
+    d4 = D4[idx]
+    e = np.array([v0, v1]) - (d4 + G.reshape(4)) @ Ct.T  # (n, 2): e_r = v' - F_r c
+    # D_r += k_r [e_r c^T / (eps + c^T c) - lambda D_r]
+    d4 = d4 * (1.0 - leak * k)[:, None] + ((k / (eps + c0 * c0 + c1 * c1))[:, None] * e) @ Ct
+    D4[idx] = d4
+    # the global moments, and G = B A^-1
+    q = 1.0 - rate
+    a01 = q * A[0, 1] + rate * c0 * c1
+    A[...] = [[q * A[0, 0] + rate * c0 * c0, a01], [a01, q * A[1, 1] + rate * c1 * c1]]
+    B[...] = q * B + rate * np.array([[v0 * c0, v0 * c1], [v1 * c0, v1 * c1]])
+    G[...] = _global_model(A, B)
+    f = d4 + G.reshape(4)  # F_r = G + D_r
+    det = f[:, 0] * f[:, 3] - f[:, 1] * f[:, 2]
+    # cond(F) < k  <=>  |F|_F^2 < (k + 1/k) |det F|  (2 x 2: s1^2 + s2^2 = |F|_F^2, s1 s2 = |det|)
+    ok = np.einsum("ij,ij->i", f, f) < (FNLMS_COND + 1.0 / FNLMS_COND) * np.abs(det)
+    # M_r = F_r^-1 S^-1: F^-1 = [[F11, -F01], [-F10, F00]] / det, column 0 divided by d_scale
+    inv = f[:, _INV_ORDER] * (np.array([1.0 / d_scale, -1.0, -1.0 / d_scale, 1.0])
+                              / np.where(ok, det, 1.0)[:, None])
+    M4[idx] = np.where(ok[:, None], inv, M4[idx])

@@ -191,3 +191,20 @@ _add(Case("5.3-rls", "5.3-reach with recursive least squares for M (m_rule rls),
           som=dict(_NEIGHBOUR, **dict(_REMEDY, m_rule="rls"), **_REACH, t_max=20000),
           reach_targets=0.5,
           reach_radius=0.15, thesis=CASES["5.3-nlms"].thesis))
+# 5.3-fnlms: the online map of 5.3-nlms (neighbourhood SOM, its rates and widths, normalised
+# LMS, the 3 mm stop) that also answers the one-step test (issue 10). Normalised LMS of c on
+# the measured v (rule "nlms") converges to E[c | v]: the robot executes every command with
+# noise, and while homing most samples are full-speed moves, so the map commands too much just
+# short of a full step; assigning each sample to the winner of its noisy v biases the fit as
+# well. m_rule "fnlms" (learning.online) learns each neuron's FORWARD model v' ~ (G + D_r) c by
+# normalised LMS instead, the sample assigned to the winner of the displacement G c that the
+# global least-squares forward model G predicts (a function of c, noise-free), and M_r is the
+# forward model's inverse; the directions a neuron's samples do not excite stay at G. With
+# 70 % of the learning targets within one step's reach (0.15 m; the targets beside the robot
+# lie at the edge of it), reversing to targets behind, schedules over 20000 steps (t_max, the
+# length of the one-step test's online map).
+_add(Case("5.3-fnlms", "5.3-nlms with normalised LMS on the forward model (m_rule fnlms), 70 % "
+                       "of the targets within one step's reach, reversing to targets behind, "
+                       "schedules over 20000 steps",
+          som=dict(_NEIGHBOUR, **dict(_REMEDY, m_rule="fnlms"), **_REACH, t_max=20000),
+          reach_targets=0.7, reach_radius=0.15, thesis=CASES["5.3-nlms"].thesis))

@@ -30,7 +30,17 @@ from khepera.config import LIMITS, apply_overrides
 from khepera.kinematics import round_speed
 
 from .lattice import Lattice, ordered_grid, winner
-from .online import M_RULES, m_preconditioner, rls_init, update_M, update_M_rls, update_w
+from .online import (
+    M_RULES,
+    fnlms_init,
+    fnlms_predict,
+    m_preconditioner,
+    rls_init,
+    update_M,
+    update_M_fnlms,
+    update_M_rls,
+    update_w,
+)
 from .schedules import ExponentialSchedule
 
 OUTPUTS = ("general", "simple")
@@ -55,8 +65,11 @@ class SOMParams:
     sigma0 / sigma_m0 None = single-neuron update (eq. 26). rho: Widrow-Hoff rate (eq. 29).
     t_max: steps over which the schedules decay. output: "general" (eq. 13) or "simple" (eq. 4);
     output_sigma: bandwidth of the general output, None = the current sigma'.
-    m_rule: "lms" (eq. 29, faithful), "scaled", "nlms" or "rls" (see :mod:`learning.online`;
-    rls_prior [samples]: weight of the current M when rule "rls" starts);
+    m_rule: "lms" (eq. 29, faithful), "scaled", "nlms", "rls" or "fnlms" (see
+    :mod:`learning.online`; rls_prior [samples]: weight of the current M when rule "rls"
+    starts; fwd_rate [-]: the forgetting mu of rule "fnlms"'s global forward model G (its
+    window is ~1 / mu samples), fwd_leak [-]: the pull lambda of each neuron's forward model
+    towards G);
     d_scale [m]: distance scale of those remedies; nlms_eps: their regulariser.
     m_init_scale: M starts uniform in [-m_init_scale, m_init_scale] [units per m or rad].
     skip_zero_command: learn() ignores samples with c = [0, 0] (the robot did not move).
@@ -128,6 +141,8 @@ class SOMParams:
     behind_rule: str = "faithful"
     reverse_angle: float = math.pi / 2
     rls_prior: float = 1.0
+    fwd_rate: float = 0.02
+    fwd_leak: float = 0.02
 
     def __post_init__(self) -> None:
         self.validate()
@@ -171,6 +186,10 @@ class SOMParams:
                 bad(name, "must be a finite number")
         if self.g < 0:
             bad("g", "must be >= 0")
+        for name in ("fwd_rate", "fwd_leak"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not 0 <= v <= 1:
+                bad(name, "must be a number in [0, 1]")
         if self.m_init_scale < 0:
             bad("m_init_scale", "must be >= 0")
         if self.min_displacement < 0:
@@ -255,6 +274,7 @@ class ExtendedSOM:
         self.M_ = rng.uniform(-p.m_init_scale, p.m_init_scale, size=(self.lattice.n, 2, 2))
         self.t_ = 0
         self._rls: tuple | None = None  # moments (A, B) of m_rule "rls"
+        self._fwd: list | None = None  # forward models [D, A_G, B_G, G] of m_rule "fnlms"
         self.file_attrs_: dict = {}  # metadata of the model file it was loaded from, if any
         self.saved_version_: str | None = None  # software version that wrote that file
         self._rates_cache: tuple = (None, None)
@@ -419,8 +439,20 @@ class ExtendedSOM:
             self.M_ = np.ascontiguousarray(self.M_, dtype=float)
         s = self.winner(v)
         eta, eta_m, sig, sig_m = self._rates()
+        if p.m_rule == "fnlms":  # the winner of the displacement predicted from c (noise-free)
+            if self._fwd is None:  # forward models of rule "fnlms", built on first use
+                self._fwd = fnlms_init(self.M_, self.w_, p.d_scale, p.cmin, p.cmax,
+                                       fresh=self.t_ == 0)
+            s_f = self.winner(fnlms_predict(self._fwd[3], c, p.d_scale))
         update_w(self.w_, s, v, eta, self.h(s, sig))  # eq. 24
-        if p.m_rule == "rls":
+        if p.m_rule == "fnlms":
+            h_f = self.h(s_f, sig_m)
+            if h_f is None:  # eq. 26: the winner only
+                h_f = np.zeros(self.lattice.n)
+                h_f[s_f] = 1.0
+            update_M_fnlms(self.M_, self._fwd, v, c, eta_m * p.rho, h_f, p.d_scale,
+                           p.fwd_rate, p.fwd_leak, p.nlms_eps)
+        elif p.m_rule == "rls":
             if self._rls is None:  # moments of rule "rls", built on first use
                 self._rls = rls_init(self.M_, p.d_scale, p.rls_prior)
             update_M_rls(self.M_, *self._rls, s, v, c, eta_m * p.rho, self.h(s, sig_m),
