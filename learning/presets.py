@@ -60,9 +60,30 @@ _REMEDY = dict(m_rule="nlms", stop_distance=0.003)
 _add(Case("5.2-nlms", "5.2 with normalised LMS and a 3 mm stop (the remedy)",
           som=dict(_SINGLE, **_REMEDY),
           thesis={"mpe_m": 0.006, "msd_steps_per_m": 35, "stable_after": 80000}))
-_add(Case("5.3-nlms", "5.3 with normalised LMS and a 3 mm stop (the remedy)",
-          som=dict(_NEIGHBOUR, **_REMEDY),
+# 5.3-nlms (changed in issue 10 part 3; before: normalised LMS of c on the measured v, the
+# thesis' learning targets, schedules over 100000 steps, now case "5.3-nlms-before"; MPE
+# 0.0017 +- 0.0001 m / MSD 8.3 +- 0.6 at 20000 steps over 5 runs, and 1.3 x (d >= 0.1 m) /
+# 2.8 x (d < 0.1 m) the floor on Fig. 40): the online map must also answer the one-step test.
+# Normalised LMS of c on v converges to E[c | v]: the robot executes every command with noise,
+# and while homing most samples are full-speed moves, so the map commanded too much just short
+# of a full step; assigning each sample to the winner of its noisy v biases the fit as well.
+# m_rule "fnlms" (learning.online) learns each neuron's FORWARD model v' ~ (G + D_r) c by
+# normalised LMS instead, the sample assigned to the winner of the displacement G c that the
+# global least-squares forward model G predicts (a function of c, noise-free), and M_r is the
+# forward model's inverse; the directions a neuron's samples do not excite stay at G. 70 % of
+# the learning targets lie within one step's reach (0.15 m; the targets beside the robot lie at
+# the edge of it), it reverses to targets behind (behind_rule, see the one-step presets below),
+# and the schedules run over 20000 steps (t_max, the length of the one-step test's online map).
+_add(Case("5.3-nlms", "5.3 with normalised LMS on the forward model (m_rule fnlms), a 3 mm "
+                      "stop, 70 % of the targets within one step's reach, reversing to targets "
+                      "behind, schedules over 20000 steps",
+          som=dict(_NEIGHBOUR, **dict(_REMEDY, m_rule="fnlms"), behind_rule="reverse",
+                   t_max=20000),
+          reach_targets=0.7, reach_radius=0.15,
           thesis={"mpe_m": 0.004, "msd_steps_per_m": 35, "stable_after": 40000}))
+_add(Case("5.3-nlms-before", "5.3 with normalised LMS and a 3 mm stop (5.3-nlms before issue "
+                             "10 part 3)",
+          som=dict(_NEIGHBOUR, **_REMEDY), thesis=CASES["5.3-nlms"].thesis))
 
 # Batch training's M fit has the same conditioning problem as the online rule: with the thesis'
 # rho x phi = 0.08 x 0.07 batch gradient descent barely moves M. The remedy fits M per neuron in
@@ -133,14 +154,14 @@ _add(Case("6-fast", "beyond the thesis in the arena: 6-nlms, evaluated with turn
 # -- the one-step test (thesis §5.7, Fig. 40; issue 10) -----------------------------------------
 # A map trained only while homing knows few of the moves the one-step test asks for (5 cm
 # straight ahead, a half turn beside the robot, anything behind). These presets learn as
-# 5.3-nlms with two changes (5.6-nlms itself has them, above): half of the learning targets
+# 5.3-nlms-before with two changes (5.6-nlms and 5.3-nlms have them, above): half of the targets
 # lie within one step's reach (0.15 m, any angle), and behind_rule "reverse" answers targets
 # behind by driving backwards (the samples of backward moves are folded onto their forward
 # twins, loops and spins are not learned), so the map only has to represent forward moves of
 # up to half a turn.
 _REACH = dict(behind_rule="reverse")
-_add(Case("5.3-reach", "5.3-nlms learning one-step targets too (half within 0.15 m, reversing "
-                       "to targets behind)",
+_add(Case("5.3-reach", "5.3-nlms-before learning one-step targets too (half within 0.15 m, "
+                       "reversing to targets behind)",
           som=dict(_NEIGHBOUR, **_REMEDY, **_REACH), reach_targets=0.5, reach_radius=0.15,
           thesis=CASES["5.3-nlms"].thesis))
 # 5.6-reach: the previous round's name of the one-step settings, now those of 5.6-nlms itself.
@@ -181,30 +202,13 @@ BATCH_PRESETS: dict[str, dict] = {
     "5.6-nlms": _batch_preset("5.6 with a least-squares M fit", "5.6", m_fit="lstsq",
                               m_rule="lms"),
 }
-# The online map's M (normalised LMS) fits only the directions its samples excite: after 20000
-# steps its distance column is about half the true one at large angles, and the one-step
-# targets beside the robot miss by 2-3 cm. "rls": per-neuron recursive least squares with the
-# same window (rho eta') fits it; the schedules reach their end values at 20000 steps (t_max),
-# the length of the one-step test's online map (issue 10).
+# The online map's M (normalised LMS of c on v, 5.3-nlms-before) fits only the directions its
+# samples excite: after 20000 steps its distance column is about half the true one at large
+# angles, and the one-step targets beside the robot miss by 2-3 cm. "rls": per-neuron recursive
+# least squares with the same window (rho eta') fits it; the schedules reach their end values at
+# 20000 steps (t_max), the length of the one-step test's online map (issue 10).
 _add(Case("5.3-rls", "5.3-reach with recursive least squares for M (m_rule rls), schedules "
                      "over 20000 steps",
           som=dict(_NEIGHBOUR, **dict(_REMEDY, m_rule="rls"), **_REACH, t_max=20000),
           reach_targets=0.5,
           reach_radius=0.15, thesis=CASES["5.3-nlms"].thesis))
-# 5.3-fnlms: the online map of 5.3-nlms (neighbourhood SOM, its rates and widths, normalised
-# LMS, the 3 mm stop) that also answers the one-step test (issue 10). Normalised LMS of c on
-# the measured v (rule "nlms") converges to E[c | v]: the robot executes every command with
-# noise, and while homing most samples are full-speed moves, so the map commands too much just
-# short of a full step; assigning each sample to the winner of its noisy v biases the fit as
-# well. m_rule "fnlms" (learning.online) learns each neuron's FORWARD model v' ~ (G + D_r) c by
-# normalised LMS instead, the sample assigned to the winner of the displacement G c that the
-# global least-squares forward model G predicts (a function of c, noise-free), and M_r is the
-# forward model's inverse; the directions a neuron's samples do not excite stay at G. With
-# 70 % of the learning targets within one step's reach (0.15 m; the targets beside the robot
-# lie at the edge of it), reversing to targets behind, schedules over 20000 steps (t_max, the
-# length of the one-step test's online map).
-_add(Case("5.3-fnlms", "5.3-nlms with normalised LMS on the forward model (m_rule fnlms), 70 % "
-                       "of the targets within one step's reach, reversing to targets behind, "
-                       "schedules over 20000 steps",
-          som=dict(_NEIGHBOUR, **dict(_REMEDY, m_rule="fnlms"), **_REACH, t_max=20000),
-          reach_targets=0.7, reach_radius=0.15, thesis=CASES["5.3-nlms"].thesis))

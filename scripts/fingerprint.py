@@ -39,6 +39,7 @@ RUNS: dict[str, list[str]] = {
     "5.3-nlms-dynamic": ["5.3-nlms", "--backend", "dynamic"],
     "6-fast-dynamic": ["6-fast", "--backend", "dynamic"],
     "5.3-nlms-gain0.7": ["5.3-nlms", "--robot", "wheel_gain_left=0.7"],
+    "5.3-nlms-before": ["5.3-nlms-before"],
 }
 
 

@@ -57,7 +57,7 @@ def test_eval_settings_change_only_the_evaluated_map():
     assert case.eval_som == {"angle_rule": "turn", "span_gap": 0.2}
     assert "angle_rule" not in case.som
     p = case.eval_som_params()
-    assert p.angle_rule == "turn" and p.span_gap == 0.2 and p.m_rule == "nlms"
+    assert p.angle_rule == "turn" and p.span_gap == 0.2 and p.m_rule == "fnlms"
     assert case.som_params().angle_rule == "faithful"
     som = ExtendedSOM(case.som_params(), seed=0)
     command = _eval_command(case, som, som.command)
@@ -82,7 +82,7 @@ def test_script_writes_results_models_and_figures(tmp_path):
         assert run["curve"]["step"] == [0, 100, 200]
         assert set(run["curve"]) >= {"step", "mpe_m", "msd_steps_per_m", "capped"}
     assert set(res["summary"]) >= {"mpe_m", "msd_steps_per_m"}
-    assert res["version"] and res["som_parameters"]["m_rule"] == "nlms"
+    assert res["version"] and res["som_parameters"]["m_rule"] == "fnlms"
     for name in ("curves.png", "lattice_run0.png", "models/run_0.h5", "models/run_1.h5"):
         assert (out / name).stat().st_size > 0
     assert "summary at step 200" in p.stdout
