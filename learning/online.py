@@ -162,14 +162,18 @@ def fnlms_init(M: np.ndarray, w: np.ndarray, d_scale: float, cmin: float, cmax: 
 def _global_model(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """G = B A^-1 (2 x 2, A symmetric), with a ridge of 1e-9 x tr A against a singular A;
     zero while A is (no sample yet)."""
-    lam = 1e-9 * float(A[0, 0] + A[1, 1])
-    a00, a01, a11 = float(A[0, 0]) + lam, float(A[0, 1]), float(A[1, 1]) + lam
+    return np.array(_global_model_flat(A.ravel().tolist(), B.ravel().tolist())).reshape(2, 2)
+
+
+def _global_model_flat(a: list, b: list) -> list:
+    """:func:`_global_model` on flat lists (a00, a01, a10, a11), (b00, b01, b10, b11)."""
+    lam = 1e-9 * (a[0] + a[3])
+    a00, a01, a11 = a[0] + lam, a[1], a[3] + lam
     det = a00 * a11 - a01 * a01
     r = 1.0 / det if det > 0.0 else 0.0
     i00, i01, i11 = a11 * r, -a01 * r, a00 * r  # A^-1
-    b = B.tolist()
-    return np.array([[b[0][0] * i00 + b[0][1] * i01, b[0][0] * i01 + b[0][1] * i11],
-                     [b[1][0] * i00 + b[1][1] * i01, b[1][0] * i01 + b[1][1] * i11]])
+    return [b[0] * i00 + b[1] * i01, b[0] * i01 + b[1] * i11,
+            b[2] * i00 + b[3] * i01, b[2] * i01 + b[3] * i11]
 
 
 def fnlms_predict(G: np.ndarray, c: np.ndarray, d_scale: float) -> np.ndarray:
@@ -190,6 +194,8 @@ def update_M_fnlms(M: np.ndarray, state: list, v: np.ndarray, c: np.ndarray, gai
     c0, c1 = float(c[0]), float(c[1])
     v0, v1 = float(v[0]) / d_scale, float(v[1])  # v' = S^-1 v
     n = len(D)
+    if not (M.flags.c_contiguous and D.flags.c_contiguous):  # updated through flat views
+        raise ValueError("update_M_fnlms needs C-contiguous M and D (N, 2, 2) arrays")
     idx = np.flatnonzero(h >= 1e-3)
     k = gain * h[idx]
     D4, M4 = D.reshape(n, 4), M.reshape(n, 4)  # flat rows (X00, X01, X10, X11)
@@ -201,15 +207,18 @@ def update_M_fnlms(M: np.ndarray, state: list, v: np.ndarray, c: np.ndarray, gai
     D4[idx] = d4
     # the global moments, and G = B A^-1
     q = 1.0 - rate
-    a01 = q * A[0, 1] + rate * c0 * c1
-    A[...] = [[q * A[0, 0] + rate * c0 * c0, a01], [a01, q * A[1, 1] + rate * c1 * c1]]
-    B[...] = q * B + rate * np.array([[v0 * c0, v0 * c1], [v1 * c0, v1 * c1]])
-    G[...] = _global_model(A, B)
-    f = d4 + G.reshape(4)  # F_r = G + D_r
+    a, b = A.ravel().tolist(), B.ravel().tolist()
+    a01 = q * a[1] + rate * c0 * c1
+    a = [q * a[0] + rate * c0 * c0, a01, a01, q * a[3] + rate * c1 * c1]
+    b = [q * b[0] + rate * (v0 * c0), q * b[1] + rate * (v0 * c1),
+         q * b[2] + rate * (v1 * c0), q * b[3] + rate * (v1 * c1)]
+    g = _global_model_flat(a, b)
+    A.flat[:], B.flat[:], G.flat[:] = a, b, g
+    f = d4 + np.array(g)  # F_r = G + D_r
     det = f[:, 0] * f[:, 3] - f[:, 1] * f[:, 2]
     # cond(F) < k  <=>  |F|_F^2 < (k + 1/k) |det F|  (2 x 2: s1^2 + s2^2 = |F|_F^2, s1 s2 = |det|)
     ok = np.einsum("ij,ij->i", f, f) < (FNLMS_COND + 1.0 / FNLMS_COND) * np.abs(det)
     # M_r = F_r^-1 S^-1: F^-1 = [[F11, -F01], [-F10, F00]] / det, column 0 divided by d_scale
     inv = f[:, _INV_ORDER] * (np.array([1.0 / d_scale, -1.0, -1.0 / d_scale, 1.0])
                               / np.where(ok, det, 1.0)[:, None])
-    M4[idx] = np.where(ok[:, None], inv, M4[idx])
+    M4[idx] = inv if ok.all() else np.where(ok[:, None], inv, M4[idx])

@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="timings, best kept (default 3)")
     ap.add_argument("--X", type=int, default=15)
     ap.add_argument("--Y", type=int, default=15)
-    ap.add_argument("--m-rule", default="lms", help="lms, scaled or nlms (default lms)")
+    ap.add_argument("--m-rule", default="lms", help="lms, scaled, nlms, rls or fnlms (default lms)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
     try:
