@@ -5,7 +5,7 @@
         --backend kinematic --out runs/5.3 [--robot KEY=VALUE ...] [--set PARAM=VALUE ...]
     python scripts/reproduce.py --list
     python scripts/reproduce.py 5.7 [--model NAME=MODEL.h5 ...] [--seeds 0-4] [--steps 20000] \
-        [--online-case 5.3-rls] [--batch-case 5.6-nlms] [--feedback 1] --out runs/5.7
+        [--online-case 5.3-nlms] [--batch-case 5.6-nlms] [--feedback 1] --out runs/5.7
     python scripts/reproduce.py all --runs 5 --steps 100000 --out runs/thesis   # every case
     python scripts/reproduce.py --cases 5.3,5.3-nlms,6-fast --engine ray --out runs
 
@@ -158,7 +158,8 @@ def _add_57_options(g57) -> None:
     g57.add_argument("--model", action="append", default=[], metavar="NAME=MODEL.h5",
                      help="test this map instead of training (repeatable)")
     g57.add_argument("--seeds", default="0-4", help="emulator seeds, A-B or A,B,C")
-    g57.add_argument("--online-case", default="5.3-rls", help="case of the online map")
+    g57.add_argument("--online-case", default="5.3-nlms",
+                     help="case of the online map (5.3-rls: recursive least squares)")
     g57.add_argument("--batch-case", default="5.6-nlms", help="case of the batch map")
     g57.add_argument("--no-babble", action="store_true",
                      help="no babbling + train_batch.py map")
