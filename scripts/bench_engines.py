@@ -34,8 +34,8 @@ from fingerprint import _strip  # results.json without wall times (scripts/ is o
 from khepera import __version__
 from khepera.params import RobotParams
 from learning.engines import LOCAL_RAY_CONFIG, start_ray
-from learning.experiment import run_case
 from learning.presets import CASES
+from learning.runs import run_case
 
 _TICK = os.sysconf("SC_CLK_TCK")
 _RAY_AGENTS = ("ray::DashboardA", "ray::RuntimeEnv")  # comm names, truncated to 15 characters
