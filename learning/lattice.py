@@ -188,11 +188,10 @@ def fast_winners(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float) -> np
     j = q2.argmin(axis=1)
     best = q2[rows, j]
     s = idx[start + j]
-    multi = np.count_nonzero(q2 == best[:, None], axis=1) > 1
-    if multi.any():  # ties in Q: the lowest index
-        q2m = q2[multi]
-        s[multi] = np.min(np.where(q2m == best[multi, None], swv(idx, K)[start[multi]], N),
-                          axis=1)
+    eq = q2 == best[:, None]
+    if np.count_nonzero(eq) > len(V):  # ties in Q somewhere: the lowest index wins
+        multi = np.count_nonzero(eq, axis=1) > 1
+        s[multi] = np.min(np.where(eq[multi], swv(idx, K)[start[multi]], N), axis=1)
     if tie.any():
         s[tie] = winners(w, V[tie], K, b, g)
     return s
