@@ -29,8 +29,7 @@ def wrap_angle(a):
         return math.pi if w == -math.pi else w
     w = np.array(a, dtype=float)
     if w.ndim == 0:
-        w = float(np.mod(w + np.pi, 2 * np.pi) - np.pi)
-        return math.pi if w == -math.pi else w
+        return wrap_angle(float(w))
     w += np.pi  # (in place on the copy: the same operations as np.mod(a + pi, 2 pi) - pi)
     np.mod(w, _TWO_PI, out=w)
     w -= np.pi

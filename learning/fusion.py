@@ -49,8 +49,6 @@ class Fusion:
             raise ValueError("fusion weights must be an 8 x 2 array of finite numbers")
 
     def __call__(self, homing: tuple[int, int], proximity) -> tuple[int, int]:
-        if max(np.asarray(proximity).tolist()) <= self.threshold:  # free space: rec is +-0
-            return int(homing[0]), int(homing[1])
         rec = avoidance(proximity, self.weights, self.gain, self.threshold)
         if not rec.any():
             return int(homing[0]), int(homing[1])

@@ -446,10 +446,7 @@ class ExtendedSOM:
             s_f = self.winner(fnlms_predict(self._fwd[3], c, p.d_scale))
         update_w(self.w_, s, v, eta, self.h(s, sig))  # eq. 24
         if p.m_rule == "fnlms":
-            h_f = self.h(s_f, sig_m)
-            if h_f is None:  # eq. 26: the winner only
-                h_f = np.zeros(self.lattice.n)
-                h_f[s_f] = 1.0
+            h_f = self.lattice.h(s_f, sig_m)  # (sigma' None: one-hot at s_f, eq. 26)
             update_M_fnlms(self.M_, self._fwd, v, c, eta_m * p.rho, h_f, p.d_scale,
                            p.fwd_rate, p.fwd_leak, p.nlms_eps)
         elif p.m_rule == "rls":

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from khepera.params import parse_overrides
+from learning.engines import start_ray
 from learning.experiment import apply_settings
 from learning.presets import CASES
 from learning.sweep import SweepSpec, numeric, parse_grid, run_trial, summarise_trials
@@ -114,7 +115,7 @@ def run_tune(spec: SweepSpec, out: Path, jobs: int | None, address: str | None,
     storage = (out / "tune").resolve()
     if fresh and storage.exists():
         shutil.rmtree(storage)
-    _start_ray(ray, jobs, address)
+    start_ray(jobs, address)  # as reproduce.py --engine ray: a local Ray or the cluster
     # SIGTERM as Ctrl-C: Tune stops the trials and keeps its state (ray.init's own handler
     # would abort the driver)
     signal.signal(signal.SIGTERM, lambda signum, frame: os.kill(os.getpid(), signal.SIGINT))
@@ -138,14 +139,6 @@ def run_tune(spec: SweepSpec, out: Path, jobs: int | None, address: str | None,
     order = {tuple(p.values()): i for i, p in enumerate(spec.points())}
     rows.sort(key=lambda r: (order[tuple(r[k] for k in spec.grid)], r["run"]))
     return rows
-
-
-def _start_ray(ray, jobs: int | None, address: str | None) -> None:
-    """Join the cluster at ``address``, or start a local Ray of ``jobs`` CPUs (the cores),
-    as ``reproduce.py --engine ray`` does (:func:`learning.engines.start_ray`)."""
-    from learning.engines import start_ray
-
-    start_ray(jobs, address)
 
 
 def _tuner(spec: SweepSpec, storage: Path, path: Path, jobs: int | None):

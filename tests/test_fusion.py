@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from khepera.sim import Simulation
 from learning.fusion import Fusion
@@ -100,3 +101,8 @@ def test_reflex_sweep_script(tmp_path):
     bad = subprocess.run([sys.executable, str(script), "--case", "5.3"], capture_output=True,
                          text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr.startswith("error: ")
+
+
+def test_fusion_refuses_a_wrong_number_of_readings_even_in_free_space():
+    with pytest.raises(ValueError, match="expected 8 proximity readings"):
+        Fusion(gain=4.0)((5, 5), np.zeros(7))
