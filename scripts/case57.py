@@ -35,14 +35,20 @@ def _load(name: str):
     return mod
 
 
-def _train_case(name: str, steps: int, seed: int, physics: str, robot, out: Path,
-                jobs, progress: bool) -> str:
+def _case(name: str):
+    """The preset ``name`` (one-line ValueError if there is none)."""
     from learning.presets import CASES
-    from learning.runs import run_case
 
     if name not in CASES:
         raise ValueError(f"unknown case {name!r} (known: {', '.join(CASES)})")
-    res = run_case(CASES[name], 1, steps, steps, seed, physics, robot, out, jobs=jobs,
+    return CASES[name]
+
+
+def _train_case(name: str, steps: int, seed: int, physics: str, robot, out: Path,
+                jobs, progress: bool) -> str:
+    from learning.runs import run_case
+
+    res = run_case(_case(name), 1, steps, steps, seed, physics, robot, out, jobs=jobs,
                    progress_bar=progress)
     if res.get("interrupted"):  # Ctrl-C or SIGTERM during the training: 5.7 stops here
         raise KeyboardInterrupt
@@ -101,10 +107,13 @@ def run_57(args) -> int:
             raise ValueError("--feedback must be >= 1")
         seeds = fig40.parse_seeds(args.seeds)
         physics = [args.backend] if args.backend else ["kinematic", "dynamic"]
-        out = args.out or Path("runs") / "5.7"
-        out.mkdir(parents=True, exist_ok=True)
         robot = parse_overrides(args.robot)
         models = dict(fig40._model_arg(m) for m in args.model)
+        if not models:  # both cases known before anything is made or trained
+            for name in (args.online_case, args.batch_case):
+                _case(name)
+        out = args.out or Path("runs") / "5.7"
+        out.mkdir(parents=True, exist_ok=True)
         steps = args.steps or 20000
         progress = not args.no_progress and sys.stderr.isatty()
         if not models:

@@ -128,6 +128,15 @@ def test_complete_runs_are_not_run_again(small_runs, tmp_path):
     assert _numbers(again) == _numbers(first)  # the rerun run made the same numbers
 
 
+def test_case_57_checks_its_cases_before_it_makes_or_trains_anything(tmp_path, capsys):
+    reproduce = script("reproduce")
+    for opt in ("--online-case", "--batch-case"):
+        assert reproduce.main(["5.7", opt, "nope", "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: unknown case 'nope'") and err.count("\n") == 1, err
+        assert not (tmp_path / "x").exists()
+
+
 def test_all_runs_each_set_of_settings_once():
     reproduce = script("reproduce")
     names = reproduce.distinct_cases(list(CASES))
