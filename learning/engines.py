@@ -13,6 +13,11 @@ KeyboardInterrupt; what the finished items returned has already gone to ``done``
 Ray task of one CPU, on a local Ray started for the call (``jobs`` CPUs) or on the cluster at
 ``address`` ("auto", "HOST:6379", "ray://HOST:10001"); needs ``pip install -e ".[ray]"``.
 The same function on the same item returns the same result on either engine.
+
+``pin=True``: each task runs on a core of its own (:func:`_pinned`), on either engine alike.
+After ``map``, ``engine.task_times[i]`` holds what item ``i``'s task measured of itself
+(:func:`_timed_call`: the CPU time of the thread that ran ``fn``, its wall time, the core),
+so that a caller can tell the engine's cost from the work's own.
 """
 
 from __future__ import annotations
@@ -43,14 +48,15 @@ class Engine(Protocol):
 
 
 def make_engine(name: str = "process", jobs: int | None = None,
-                address: str | None = None) -> Engine:
-    """The engine called ``name`` ("process" or "ray"); one-line ValueError otherwise."""
+                address: str | None = None, pin: bool = False) -> Engine:
+    """The engine called ``name`` ("process" or "ray"); one-line ValueError otherwise.
+    ``pin``: each task on a core of its own (:func:`_pinned`)."""
     if name == "process":
         if address:
             raise ValueError("--address needs --engine ray")
-        return ProcessEngine(jobs)
+        return ProcessEngine(jobs, pin)
     if name == "ray":
-        return RayEngine(jobs, address)
+        return RayEngine(jobs, address, pin)
     raise ValueError(f"unknown engine {name!r} (known: {', '.join(ENGINES)})")
 
 
@@ -94,6 +100,112 @@ def _die_with_parent() -> None:
         pass
 
 
+# -- inside a task: pinning and the task's own times -------------------------------------------
+
+_CALLS = [0]  # tasks this worker process has run (the first pays the imports of ``fn``)
+
+
+@contextlib.contextmanager
+def _pinned(tag: str | None, hint: int) -> Iterator[int | None]:
+    """Run the calling thread on one core of its own while inside, and yield that core (None:
+    not pinned). The cores are those this process may run on; a core is taken by an exclusive
+    lock on a file named after ``tag`` (one per ``map``) and the core in the temporary directory,
+    so the tasks of one map on one host take different cores, trying core ``hint`` (modulo the
+    cores) first. If every core is taken, or ``tag`` is None, the thread is not pinned."""
+    if tag is None or not hasattr(os, "sched_setaffinity"):
+        yield None
+        return
+    import fcntl
+    import tempfile
+
+    before = os.sched_getaffinity(0)
+    cores = sorted(before)
+    lock, core = None, None
+    for k in range(len(cores)):
+        c = cores[(hint + k) % len(cores)]
+        f = open(os.path.join(tempfile.gettempdir(), f"khepera-pin-{tag}-{c}.lock"), "w")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        lock, core = f, c
+        break
+    try:
+        if core is not None:
+            os.sched_setaffinity(0, {core})
+        yield core
+    finally:
+        if core is not None:
+            os.sched_setaffinity(0, before)
+            lock.close()  # releases the lock
+
+
+_TICK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def _schedstat() -> tuple[float, int, float, int]:
+    """(time this thread waited to run [s], its number of time slices, its system CPU time
+    [s], its minor page faults) from Linux's /proc/thread-self; zeros where there is none."""
+    try:
+        with open("/proc/thread-self/schedstat") as f:
+            _, wait_ns, slices = f.read().split()[:3]
+        with open("/proc/thread-self/stat") as f:
+            stat = f.read()
+        rest = stat[stat.rindex(")") + 2:].split()
+        return int(wait_ns) / 1e9, int(slices), int(rest[12]) / _TICK, int(rest[7])
+    except (OSError, ValueError, IndexError):
+        return 0.0, 0, 0.0, 0
+
+
+def _timed_call(fn, item, progress, pin: str | None, hint: int) -> tuple[Any, dict]:
+    """``fn(item, progress)`` in a task, pinned to a core if ``pin`` (a tag, :func:`_pinned`),
+    and what the task measured of it: {"thread_cpu_s": CPU time of this thread in fn [s],
+    "process_cpu_s": of the whole worker process meanwhile [s], "wall_s": wall time of fn [s],
+    "start", "end": time.monotonic() around fn [s] (one clock for every process of a host),
+    "wait_s": the time this thread was ready but waited for a CPU [s], "slices": the time
+    slices it ran in (each one after the first began with a switch to it), "system_cpu_s": the
+    part of thread_cpu_s in the kernel [s, in clock ticks], "minor_faults": its page faults
+    (these four from Linux's /proc, 0 elsewhere), "pid",
+    "core": the core it was pinned to or None, "first": the worker's first task}."""
+    _CALLS[0] += 1
+    with _pinned(pin, hint) as core:
+        start, w0 = time.monotonic(), time.perf_counter()
+        c0, p0, (q0, n0, s0, f0) = time.thread_time(), time.process_time(), _schedstat()
+        result = fn(item, progress)
+        q1, n1, s1, f1 = _schedstat()
+        times = {"thread_cpu_s": time.thread_time() - c0,
+                 "process_cpu_s": time.process_time() - p0,
+                 "wall_s": time.perf_counter() - w0, "start": start, "end": time.monotonic(),
+                 "wait_s": q1 - q0, "slices": n1 - n0, "system_cpu_s": s1 - s0,
+                 "minor_faults": f1 - f0,
+                 "pid": os.getpid(), "core": core, "first": _CALLS[0] == 1}
+    return result, times
+
+
+def _pin_tag(pin: bool, name: str) -> str | None:
+    """A tag of its own for one map's core locks (None: not pinned)."""
+    if not pin:
+        return None
+    _PIN_MAPS[0] += 1
+    return f"{os.getpid()}-{name}-{_PIN_MAPS[0]}"
+
+
+_PIN_MAPS = [0]
+
+
+def _unpin(tag: str | None) -> None:
+    """Remove this host's lock files of a map's cores (:func:`_pinned`) once it is over."""
+    if tag is None:
+        return
+    import glob
+    import tempfile
+
+    for path in glob.glob(os.path.join(tempfile.gettempdir(), f"khepera-pin-{tag}-*.lock")):
+        with contextlib.suppress(OSError):
+            os.remove(path)
+
+
 # -- local processes ----------------------------------------------------------------------------
 
 _QUEUE = None
@@ -124,19 +236,21 @@ def _batched(report: Callable[[int], None]) -> tuple[Progress, Callable[[], None
     return progress, flush
 
 
-def _process_call(fn, i, item):
-    """Run one item in a worker; return (result, steps reported for it on the queue)."""
+def _process_call(fn, i, item, pin=None, hint=0):
+    """Run one item in a worker; return (result, steps reported for it on the queue, the
+    task's times: :func:`_timed_call`)."""
     if _QUEUE is None:
-        return fn(item, None), 0
+        result, times = _timed_call(fn, item, None, pin, hint)
+        return result, 0, times
     sent = [0]
 
     def put(n: int) -> None:
         _QUEUE.put((i, n))
         sent[0] += n
     progress, flush = _batched(put)
-    result = fn(item, progress)
+    result, times = _timed_call(fn, item, progress, pin, hint)
     flush()
-    return result, sent[0]
+    return result, sent[0], times
 
 
 class _Tally:
@@ -194,10 +308,11 @@ class ProcessEngine(_EngineBase):
 
     name = "process"
 
-    def __init__(self, jobs: int | None = None) -> None:
+    def __init__(self, jobs: int | None = None, pin: bool = False) -> None:
         if jobs is not None and jobs < 1:
             raise ValueError("--jobs must be >= 1")
-        self.jobs = jobs
+        self.jobs, self.pin = jobs, pin
+        self.task_times: dict[int, dict] = {}
 
 
     def _map(self, fn, items, progress, done) -> None:
@@ -210,8 +325,9 @@ class ProcessEngine(_EngineBase):
         pool = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
                                    initargs=(q,))
         interrupted = False
+        tag, self.task_times = _pin_tag(self.pin, self.name), {}
         try:
-            futures = {pool.submit(_process_call, fn, i, item): i
+            futures = {pool.submit(_process_call, fn, i, item, tag, i % jobs): i
                        for i, item in enumerate(items)}
             tally = _Tally(q, progress)
             remaining = set(futures)
@@ -219,7 +335,7 @@ class ProcessEngine(_EngineBase):
                 finished, remaining = wait(remaining, timeout=0.25, return_when=FIRST_COMPLETED)
                 tally.drain()
                 for f in finished:
-                    result, sent = f.result()
+                    result, sent, self.task_times[futures[f]] = f.result()
                     tally.close(futures[f], sent)
                     if done is not None:
                         done(futures[f], result)
@@ -234,6 +350,7 @@ class ProcessEngine(_EngineBase):
             raise
         finally:
             pool.shutdown(wait=not interrupted, cancel_futures=True)
+            _unpin(tag)
 
 
 # -- Ray ----------------------------------------------------------------------------------------
@@ -292,11 +409,11 @@ def _ray_parts():
                 n, self.n = self.n, 0
                 return n
 
-        def task(fn, item, counter):
+        def task(fn, item, counter, pin=None, hint=0):
             if counter is None:
-                return fn(item, None)
+                return _timed_call(fn, item, None, pin, hint)
             progress, flush = _batched(lambda n: counter.add.remote(n))
-            result = fn(item, progress)
+            result = _timed_call(fn, item, progress, pin, hint)
             flush()
             return result
 
@@ -311,12 +428,13 @@ class RayEngine(_EngineBase):
 
     name = "ray"
 
-    def __init__(self, jobs: int | None = None, address: str | None = None) -> None:
+    def __init__(self, jobs: int | None = None, address: str | None = None,
+                 pin: bool = False) -> None:
         _ray()  # a one-line error now if Ray is not installed
         if jobs is not None and jobs < 1:
             raise ValueError("--jobs must be >= 1")
-        self.jobs = jobs
-        self.address = address
+        self.jobs, self.address, self.pin = jobs, address, pin
+        self.task_times: dict[int, dict] = {}
 
     def init(self) -> bool:
         """Start or join Ray; True if this call started it (and so must shut it down)."""
@@ -335,17 +453,20 @@ class RayEngine(_EngineBase):
         if main and term is not None:
             signal.signal(signal.SIGTERM, term)  # ray.init installs its own, which aborts
         refs: list = []
+        tag, self.task_times = _pin_tag(self.pin, self.name), {}
+        slots = self.jobs or len(items)
         try:
             counter_cls, task = _ray_parts()
             counter = counter_cls.remote() if progress is not None else None
-            refs = [task.remote(fn, item, counter) for item in items]
+            refs = [task.remote(fn, item, counter, tag, i % slots)
+                    for i, item in enumerate(items)]
             index = {ref: i for i, ref in enumerate(refs)}
             pending = list(refs)
             last = 0.0
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1, timeout=0.25)
                 for ref in ready:
-                    result = ray.get(ref)
+                    result, self.task_times[index[ref]] = ray.get(ref)
                     if done is not None:
                         done(index[ref], result)
                 if counter is not None and (ready or time.monotonic() - last > 0.5):
@@ -362,5 +483,6 @@ class RayEngine(_EngineBase):
                     pass
             raise
         finally:
+            _unpin(tag)
             if started:
                 ray.shutdown()

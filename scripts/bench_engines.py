@@ -14,14 +14,44 @@ the CPU time (user + system) of the workers, of the engine's other processes (Ra
 and of this process (:class:`CpuMeter`; still less sensitive to the load) and whether every
 engine wrote the same results.json (without wall times). ``--ray-config KEY=VALUE`` runs the
 Ray trials with another Ray setting (e.g. ``worker_niceness=15``, Ray's own default).
+
+The machine's own speed moves under any of these: on this VM a core's speed for the same work
+swings by up to 30 % within seconds, with nothing else on it, so two trials of one engine can
+differ by 20 % in wall and CPU time alike. So every task also measures itself
+(``learning.engines``' ``task_times``): the CPU time of the thread that ran the run ("the runs'
+own CPU"), and the benchmark reports, per trial, figures that the machine's speed divides out of:
+
+- ``engine_fraction``: all CPU time (workers, the engine's processes, driver) that is not the
+  runs' own, as a fraction of the runs' own: what the engine costs beside the runs;
+- ``wall_over_work``: wall time x jobs / the runs' own CPU time (1 = the runs packed on the
+  jobs' cores with nothing else).
+
+Each is given as median and min-max over the repeats; the overheads are the Ray trial's figure
+against the pool's trial of the same repeat (ABBA), median and min-max over the repeats.
+What those ratios cannot show is a run's own work costing more inside a Ray worker; for that:
+
+- ``--paired``: each repeat also runs the same runs on the pool and on a running Ray *at the
+  same time*, run k of both pinned to the same core (``jobs`` cores), so that both see the same
+  speed of that core; ``paired_ratio`` = the Ray runs' own CPU time / the pool runs'.
+- ``--paired-check``: the same with a second pool in place of Ray (1 expected: a check of
+  the method).
+- ``--pin``: every trial's tasks on a core of their own (``learning.engines``' ``pin``), the
+  pool's and Ray's alike (unpinned, the kernel often puts both pool workers on one core).
+- ``--engines process,ray-warm``: only those engines (default all three).
+
+The overhead per run in CPU time is then ``engine_fraction`` (Ray) - ``engine_fraction`` (pool)
++ (``paired_ratio`` - 1); in wall time (1 + the overhead in ``wall_over_work``) x
+``paired_ratio`` - 1. ``--jobs 1`` runs one run at a time.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import os
+import socket
 import sys
 import tempfile
 import threading
@@ -33,11 +63,12 @@ from fingerprint import _strip  # results.json without wall times (scripts/ is o
 
 from khepera import __version__
 from khepera.params import RobotParams
-from learning.engines import LOCAL_RAY_CONFIG, start_ray
+from learning.engines import LOCAL_RAY_CONFIG, make_engine, start_ray
 from learning.presets import CASES
-from learning.runs import run_case
+from learning.runs import plan_case, run_task, summarise
 
 _TICK = os.sysconf("SC_CLK_TCK")
+ENGINES = ("process", "ray", "ray-warm")  # ray: started for the call; ray-warm: running
 _RAY_AGENTS = ("ray::DashboardA", "ray::RuntimeEnv")  # comm names, truncated to 15 characters
 
 
@@ -137,22 +168,84 @@ of CPU of this process (counted in its "driver" CPU)."""
                 "driver_cpu_s": self.driver_s}
 
 
-def one(engine: str, args, tmp: Path, k: int) -> dict:
+def _map_runs(engine: str, args, out: Path) -> tuple[dict, dict]:
+    """The runs of one trial on ``engine`` as run_plans maps them (on Ray each run is
+    ``run_task`` with the caller's host, so it writes its files where they go): (results.json's
+    content, the tasks' own times by run)."""
     case = CASES[args.case]
+    plan = plan_case(case, args.runs, args.steps, args.eval_every, 0, "kinematic",
+                     RobotParams(), out)
+    name = "process" if engine == "process" else "ray"
+    eng = make_engine(name, args.jobs, pin=args.pin)
+    fn = functools.partial(run_task, host=socket.gethostname()) if name == "ray" else run_task
+    records: dict[int, dict] = {}
+    eng.map(fn, plan.cfgs, done=lambda i, result: records.__setitem__(i, result[0]))
+    res = summarise(case, [records[k] for k in sorted(records)], plan.run_params)
+    return res, eng.task_times
+
+
+def _digest(res: dict) -> str:
+    return hashlib.sha256(json.dumps(_strip(res), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def one(engine: str, args, tmp: Path, k: int) -> dict:
     out = tmp / f"{engine}_{k}"
     t0 = time.perf_counter()
     with CpuMeter() as meter:
-        res = run_case(case, args.runs, args.steps, args.eval_every, 0, "kinematic",
-                       RobotParams(), out, jobs=args.jobs, progress_bar=False,
-                       engine="process" if engine == "process" else "ray", resume=False)
+        res, times = _map_runs(engine, args, out)
     wall = time.perf_counter() - t0
-    if res.get("interrupted"):  # run_case returns what was measured; the benchmark stops
-        raise KeyboardInterrupt
-    digest = hashlib.sha256(json.dumps(_strip(res), sort_keys=True).encode()).hexdigest()[:16]
     cpu = meter.split()
+    cpu_s = sum(cpu.values())
+    run_cpu = sum(t["thread_cpu_s"] for t in times.values())
     return {"engine": engine, "repeat": k, "wall_s": wall,
-            "in_runs_s": float(sum(r["wall_time_s"] for r in res["runs"])), "results": digest,
-            **cpu, "cpu_s": sum(cpu.values()), "load_avg_1min": os.getloadavg()[0]}
+            "in_runs_s": float(sum(r["wall_time_s"] for r in res["runs"])),
+            "results": _digest(res), **cpu, "cpu_s": cpu_s,
+            "run_cpu_s": run_cpu, "run_wall_s": sum(t["wall_s"] for t in times.values()),
+            "engine_cpu_s": cpu_s - run_cpu, "engine_fraction": (cpu_s - run_cpu) / run_cpu,
+            "wall_over_work": wall * min(args.jobs, args.runs) / run_cpu,
+            "task_times": [times[i] for i in sorted(times)],
+            "load_avg_1min": os.getloadavg()[0]}
+
+
+def paired(args, tmp: Path, k: int, against: str = "ray-warm") -> dict:
+    """The pool and a running Ray (``against`` "process": a second pool, a check of the method)
+    on the same runs at the same time, run k of both pinned to the same core, so that each core
+    runs one task of each at any time: the second's runs' own CPU time against the pool's."""
+    import ray
+
+    if against != "process":
+        start_ray(args.jobs)
+    try:
+        got: dict[str, tuple] = {}
+        errors: list[BaseException] = []
+
+        def go(side: str, engine: str) -> None:
+            try:
+                got[side] = _map_runs(engine, pinned, tmp / f"paired_{side}_{against}_{k}")
+            except BaseException as exc:  # noqa: BLE001 - re-raised in the main thread
+                errors.append(exc)
+
+        pinned = argparse.Namespace(**{**vars(args), "pin": True})
+        threads = [threading.Thread(target=go, args=s) for s in (("a", "process"), ("b", against))]
+        for t in threads:
+            t.start()
+        for t in threads:
+            while t.is_alive():
+                t.join(0.5)
+        if errors:
+            raise errors[0]
+    finally:
+        if against != "process":
+            ray.shutdown()
+    (res_p, tp), (res_r, tr) = got["a"], got["b"]
+    return {"engine": "paired" if against != "process" else "paired-check", "repeat": k,
+            "pool_run_cpu_s": [tp[i]["thread_cpu_s"] for i in sorted(tp)],
+            "ray_run_cpu_s": [tr[i]["thread_cpu_s"] for i in sorted(tr)],
+            "paired_ratio": sum(t["thread_cpu_s"] for t in tr.values())
+            / sum(t["thread_cpu_s"] for t in tp.values()),
+            "same_core": [tp[i]["core"] == tr[i]["core"] for i in sorted(tp)],
+            "task_times": [[tp[i] for i in sorted(tp)], [tr[i] for i in sorted(tr)]],
+            "results": [_digest(res_p), _digest(res_r)], "load_avg_1min": os.getloadavg()[0]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -174,6 +267,8 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     per = _per_engine(rows, args)
     out = _summary(args, per, rows, ray.__version__, load0)
+    if args.out is not None:
+        args.out.write_text(json.dumps(out, indent=1))
     if args.json:
         print(json.dumps(out))
     else:
@@ -192,7 +287,18 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--ray-config", action="append", default=[], metavar="KEY=VALUE",
                     help="a Ray setting (integer value) for the Ray trials in place of "
                     "learning.engines.LOCAL_RAY_CONFIG's, e.g. worker_niceness=15 (Ray's default)")
+    ap.add_argument("--pin", action="store_true",
+                    help="every task on a core of its own, on both engines")
+    ap.add_argument("--paired", action="store_true",
+                    help="each repeat also runs the pool and a running Ray at the same time, "
+                    "run k of both on core k: the runs' own CPU time on Ray against the pool")
+    ap.add_argument("--paired-check", action="store_true",
+                    help="each repeat also runs the paired trial of the pool against a second "
+                    "pool (a check of --paired: 1 expected)")
+    ap.add_argument("--engines", default=",".join(ENGINES),
+                    help=f"the engines to run, of {','.join(ENGINES)} (process always runs)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--out", type=Path, help="also write the JSON object to this file")
     return ap
 
 
@@ -201,6 +307,10 @@ def _check(args) -> None:
         raise ValueError(f"unknown case {args.case!r}")
     if min(args.runs, args.steps, args.eval_every, args.jobs, args.repeats) < 1:
         raise ValueError("--runs, --steps, --eval-every, --jobs, --repeats must be >= 1")
+    engines = [e for e in args.engines.split(",") if e]
+    if not engines or any(e not in ENGINES for e in engines):
+        raise ValueError(f"--engines {args.engines!r}: a list of {', '.join(ENGINES)}")
+    args.engine_list = [e for e in ENGINES if e in engines or e == "process"]
     for item in args.ray_config:
         key, _, value = item.partition("=")
         try:
@@ -210,12 +320,13 @@ def _check(args) -> None:
 
 
 def _trials(args, ray) -> list[dict]:
-    """Every repeat on every engine, in ABBA order; a line per trial unless --json."""
+    """Every repeat on every engine, in ABBA order, then the paired trial if --paired; a line
+    per trial unless --json."""
     rows = []
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         for k in range(args.repeats):
-            order = ["process", "ray", "ray-warm"]
+            order = list(args.engine_list)
             for engine in (order if k % 2 == 0 else order[::-1]):
                 rows.append(_trial(engine, args, tmp, k, ray))
                 if not args.json:
@@ -223,8 +334,22 @@ def _trials(args, ray) -> list[dict]:
                     print(f"repeat {k} {engine:<9} wall {r['wall_s']:7.1f} s, inside the runs "
                           f"{r['in_runs_s']:7.1f} s, CPU {r['cpu_s']:6.1f} s (workers "
                           f"{r['workers_cpu_s']:.1f}, engine {r['engine_other_cpu_s']:.2f}, "
-                          f"driver {r['driver_cpu_s']:.2f}), load {r['load_avg_1min']:.1f}, "
+                          f"driver {r['driver_cpu_s']:.2f}; the runs' own {r['run_cpu_s']:.1f}, "
+                          f"beside them {100 * r['engine_fraction']:.2f} %), wall x jobs / "
+                          f"own {r['wall_over_work']:.3f}, load {r['load_avg_1min']:.1f}, "
                           f"results {r['results']}", flush=True)
+            for against in (["ray-warm"] if args.paired else []) + (
+                    ["process"] if args.paired_check else []):
+                rows.append(paired(args, tmp, k, against))
+                if not args.json:
+                    r, other = rows[-1], "Ray" if against != "process" else "pool 2"
+                    print(f"repeat {k} {r['engine']:<9} the runs' own CPU: pool "
+                          f"{sum(r['pool_run_cpu_s']):.1f} s, {other} "
+                          f"{sum(r['ray_run_cpu_s']):.1f} s, {other} / pool "
+                          f"{r['paired_ratio']:.4f} (run k on the same core: "
+                          f"{sum(r['same_core'])}/{len(r['same_core'])}), load "
+                          f"{r['load_avg_1min']:.1f}, results {','.join(r['results'])}",
+                          flush=True)
     return rows
 
 
@@ -239,41 +364,62 @@ def _trial(engine: str, args, tmp: Path, k: int, ray) -> dict:
         ray.shutdown()
 
 
+def _spread(values: list[float]) -> dict[str, float]:
+    return {"median": float(np.median(values)), "min": float(np.min(values)),
+            "max": float(np.max(values))}
+
+
+_SPREAD_KEYS = ("wall_s", "cpu_s", "run_cpu_s", "engine_fraction", "wall_over_work")
+
+
 def _per_engine(rows: list[dict], args) -> dict[str, dict]:
-    """Each engine's mean wall time [s], time inside and outside the runs, time per run."""
+    """Each engine's mean wall time [s], time inside and outside the runs, time per run, CPU
+    times; and median, min, max over the repeats of :data:`_SPREAD_KEYS` ("spread")."""
     per: dict[str, dict] = {}
-    for engine in ("process", "ray", "ray-warm"):
-        w = [r["wall_s"] for r in rows if r["engine"] == engine]
-        inside = [r["in_runs_s"] for r in rows if r["engine"] == engine]
+    for engine in args.engine_list:
+        mine = [r for r in rows if r["engine"] == engine]
+        w = [r["wall_s"] for r in mine]
+        inside = [r["in_runs_s"] for r in mine]
         # outside the runs: wall time minus the runs' own time spread over the jobs (start,
         # scheduling, results, shutdown), less sensitive to a drifting machine load
-        outside = [r["wall_s"] - r["in_runs_s"] / min(args.jobs, args.runs)
-                   for r in rows if r["engine"] == engine]
+        outside = [r["wall_s"] - r["in_runs_s"] / min(args.jobs, args.runs) for r in mine]
         per[engine] = {"wall_s": float(np.mean(w)), "wall_all_s": w,
                        "in_runs_s": float(np.mean(inside)),
                        "outside_runs_s": float(np.mean(outside)),
                        "per_run_s": float(np.mean(w)) * args.jobs / args.runs}
         for key in _CPU_KEYS:  # CPU seconds, less sensitive to the machine's load
-            per[engine][key] = float(np.mean([r[key] for r in rows if r["engine"] == engine]))
+            per[engine][key] = float(np.mean([r[key] for r in mine]))
+        per[engine]["spread"] = {key: _spread([r[key] for r in mine]) for key in _SPREAD_KEYS}
     return per
 
 
-_CPU_KEYS = ("workers_cpu_s", "engine_other_cpu_s", "driver_cpu_s", "cpu_s")
+_CPU_KEYS = ("workers_cpu_s", "engine_other_cpu_s", "driver_cpu_s", "cpu_s", "run_cpu_s",
+             "engine_cpu_s")
 
 
 def _summary(args, per: dict[str, dict], rows: list[dict], ray_version: str,
              load0: float) -> dict:
     """The JSON object: the set-up, each engine's means, the Ray engines' overheads."""
     base = per["process"]["wall_s"]
-    same = len({r["results"] for r in rows}) == 1
+    same = len({r["results"] for r in rows if r["engine"] in ENGINES}
+               | {d for r in rows if r["engine"] not in ENGINES for d in r["results"]}) == 1
     out = {"benchmark": "engines", "case": args.case, "runs": args.runs, "steps": args.steps,
-           "jobs": args.jobs, "repeats": args.repeats, "software_version": __version__,
+           "jobs": args.jobs, "repeats": args.repeats, "pin": args.pin, "paired": args.paired,
+           "software_version": __version__,
            "ray_version": ray_version, "cpus": os.cpu_count(), "load_avg_1min": load0,
            "load_avg_1min_end": os.getloadavg()[0], "same_results": same, "rows": [
                {"engine": e, "runs": args.runs, **v} for e, v in per.items()],
            "trials": rows}
     run_s = per["process"]["in_runs_s"] / args.runs  # one run's own time on the pool
+    pairs = [r["paired_ratio"] for r in rows if r["engine"] == "paired"]
+    if pairs:
+        out["paired_ratio"] = _spread(pairs)
+    checks = [r["paired_ratio"] for r in rows if r["engine"] == "paired-check"]
+    if checks:
+        out["paired_check_ratio"] = _spread(checks)
     for e in ("ray", "ray-warm"):
+        if e not in per:
+            continue
         key = "" if e == "ray" else "_warm"
         out[f"overhead{key}_per_run_s"] = (per[e]["wall_s"] - base) / args.runs
         out[f"overhead{key}_fraction"] = (per[e]["wall_s"] - base) / base
@@ -283,6 +429,18 @@ def _summary(args, per: dict[str, dict], rows: list[dict], ray_version: str,
         cpu = per[e]["cpu_s"] - per["process"]["cpu_s"]
         out[f"cpu_overhead{key}_per_run_s"] = cpu / args.runs
         out[f"cpu_overhead{key}_fraction"] = cpu / per["process"]["cpu_s"]
+        # per repeat, against the pool's trial of the same repeat (ABBA)
+        by = {(r["engine"], r["repeat"]): r for r in rows if r["engine"] in ENGINES}
+        ks = range(args.repeats)
+        beside = [by[e, k]["engine_fraction"] - by["process", k]["engine_fraction"] for k in ks]
+        wall = [by[e, k]["wall_over_work"] / by["process", k]["wall_over_work"] - 1 for k in ks]
+        out[f"beside_runs_overhead{key}_fraction"] = _spread(beside)
+        out[f"wall_over_work_overhead{key}_fraction"] = _spread(wall)
+        if pairs:
+            inside = float(np.median(pairs))
+            out[f"cpu_overhead{key}_total_fraction"] = float(np.median(beside)) + inside - 1
+            out[f"wall_overhead{key}_total_fraction"] = (
+                (1 + float(np.median(wall))) * inside - 1)
     out["ray_config"] = dict(LOCAL_RAY_CONFIG)
     return out
 
@@ -305,8 +463,42 @@ def _print_table(args, per: dict[str, dict], out: dict) -> None:
         ov = 100 * (v["cpu_s"] - per["process"]["cpu_s"]) / per["process"]["cpu_s"]
         print(f"{e:<28}{v['workers_cpu_s']:>12.2f}{v['engine_other_cpu_s']:>9.2f}"
               f"{v['driver_cpu_s']:>9.2f}{v['cpu_s']:>9.2f}{ov:>9.1f}%")
+    print(f"median [min, max] over {args.repeats} repeats" + (", pinned" if args.pin else ""))
+    print(f"{'engine':<10}{'wall s':>22}{'CPU s':>22}{'runs own CPU s':>22}"
+          f"{'beside the runs %':>24}{'wall x jobs / own':>24}")
+    for e, v in per.items():
+        sp = v["spread"]
+        cells = [_fmt(sp["wall_s"], "{:.1f}"), _fmt(sp["cpu_s"], "{:.1f}"),
+                 _fmt(sp["run_cpu_s"], "{:.1f}"), _fmt(sp["engine_fraction"], "{:.2f}", 100),
+                 _fmt(sp["wall_over_work"], "{:.3f}")]
+        print(f"{e:<10}" + "".join(f"{c:>22}" if i < 3 else f"{c:>24}"
+                                   for i, c in enumerate(cells)))
+    if "paired_ratio" in out:
+        print("the runs' own CPU time, Ray / pool, side by side on the same cores: "
+              + _fmt(out["paired_ratio"], "{:.4f}"))
+    if "paired_check_ratio" in out:
+        print("the same, a second pool / the pool (the check): "
+              + _fmt(out["paired_check_ratio"], "{:.4f}"))
+    for e in ("ray", "ray-warm"):
+        if e not in per:
+            continue
+        key = "" if e == "ray" else "_warm"
+        line = (f"{e}: CPU beside the runs, against the pool's of the same repeat: "
+                + _fmt(out[f"beside_runs_overhead{key}_fraction"], "{:+.2f} %", 100)
+                + "; wall x jobs / own: "
+                + _fmt(out[f"wall_over_work_overhead{key}_fraction"], "{:+.2f} %", 100))
+        if f"cpu_overhead{key}_total_fraction" in out:
+            cpu, wall = (100 * out[f"{k}_overhead{key}_total_fraction"] for k in ("cpu", "wall"))
+            line += f"; overhead per run: CPU {cpu:+.2f} %, wall {wall:+.2f} %"
+        print(line)
     print("results.json (without wall times) identical on every engine: "
           + ("yes" if out["same_results"] else "NO"))
+
+
+def _fmt(sp: dict[str, float], f: str, scale: float = 1.0) -> str:
+    """median [min, max]"""
+    return (f.format(scale * sp["median"]) + " [" + f.format(scale * sp["min"]) + ", "
+            + f.format(scale * sp["max"]) + "]")
 
 
 if __name__ == "__main__":

@@ -1,9 +1,11 @@
 """Runs and sweeps on a local Ray of 2 CPUs (skipped where Ray is not installed)."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -79,6 +81,36 @@ def test_a_local_ray_runs_its_tasks_at_the_callers_priority():
     assert p.returncode == 0, p.stderr
     worker, caller = p.stdout.split()
     assert worker == caller
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs 2 cores")
+def test_pinned_tasks_get_a_core_each_on_both_engines_and_measure_themselves():
+    code = ("import json, os, time\nimport ray\n"
+            "from learning.engines import make_engine, start_ray\n"
+            "def where(item, progress):\n    time.sleep(0.5)\n"
+            "    return sorted(os.sched_getaffinity(0))\n"
+            "start_ray(2)\nout = {'pid': os.getpid(), 'all': sorted(os.sched_getaffinity(0))}\n"
+            "for name in ('process', 'ray'):\n"
+            "    for pin in (True, False):\n"
+            "        eng, got = make_engine(name, jobs=2, pin=pin), {}\n"
+            "        eng.map(where, [0, 1], done=got.__setitem__)\n"
+            "        out[name, pin] = [got[0], got[1]], [eng.task_times[0], eng.task_times[1]]\n"
+            "ray.shutdown()\nprint(json.dumps({str(k): v for k, v in out.items()}))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout.splitlines()[-1])
+    for name in ("process", "ray"):
+        cores, times = out[str((name, True))]
+        assert all(len(c) == 1 for c in cores) and cores[0] != cores[1]
+        assert [t["core"] for t in times] == [c[0] for c in cores]
+        for t in times:
+            assert t["wall_s"] >= 0.5 and 0 <= t["thread_cpu_s"] <= t["process_cpu_s"]
+            assert t["end"] - t["start"] >= 0.5
+        # the next tasks, unpinned, run where the caller may (the pinned ones put it back)
+        cores, times = out[str((name, False))]
+        assert cores == [out["all"], out["all"]] and [t["core"] for t in times] == [None] * 2
+    assert not list(Path(tempfile.gettempdir()).glob(f"khepera-pin-{out['pid']}-*"))
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
