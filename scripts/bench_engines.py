@@ -38,6 +38,8 @@ What those ratios cannot show is a run's own work costing more inside a Ray work
 - ``--pin``: every trial's tasks on a core of their own (``learning.engines``' ``pin``), the
   pool's and Ray's alike (unpinned, the kernel often puts both pool workers on one core).
 - ``--engines process,ray-warm``: only those engines (default all three).
+- ``--progress``: the runs report their steps as under reproduce.py's progress bar (without
+  it, as under ``--no-progress``).
 
 The overhead per run in CPU time is then ``engine_fraction`` (Ray) - ``engine_fraction`` (pool)
 + (``paired_ratio`` - 1); in wall time (1 + the overhead in ``wall_over_work``) x
@@ -179,7 +181,12 @@ def _map_runs(engine: str, args, out: Path) -> tuple[dict, dict]:
     eng = make_engine(name, args.jobs, pin=args.pin)
     fn = functools.partial(run_task, host=socket.gethostname()) if name == "ray" else run_task
     records: dict[int, dict] = {}
-    eng.map(fn, plan.cfgs, done=lambda i, result: records.__setitem__(i, result[0]))
+    steps = [0]
+
+    def progress(n: int) -> None:  # what reproduce.py's progress bar gets
+        steps[0] += n
+    eng.map(fn, plan.cfgs, progress=progress if args.progress else None,
+            done=lambda i, result: records.__setitem__(i, result[0]))
     res = summarise(case, [records[k] for k in sorted(records)], plan.run_params)
     return res, eng.task_times
 
@@ -295,6 +302,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--paired-check", action="store_true",
                     help="each repeat also runs the paired trial of the pool against a second "
                     "pool (a check of --paired: 1 expected)")
+    ap.add_argument("--progress", action="store_true",
+                    help="the runs report their progress as under reproduce.py's progress bar "
+                    "(the pool through a queue, Ray through an actor)")
     ap.add_argument("--engines", default=",".join(ENGINES),
                     help=f"the engines to run, of {','.join(ENGINES)} (process always runs)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -405,6 +415,7 @@ def _summary(args, per: dict[str, dict], rows: list[dict], ray_version: str,
                | {d for r in rows if r["engine"] not in ENGINES for d in r["results"]}) == 1
     out = {"benchmark": "engines", "case": args.case, "runs": args.runs, "steps": args.steps,
            "jobs": args.jobs, "repeats": args.repeats, "pin": args.pin, "paired": args.paired,
+           "progress": args.progress,
            "software_version": __version__,
            "ray_version": ray_version, "cpus": os.cpu_count(), "load_avg_1min": load0,
            "load_avg_1min_end": os.getloadavg()[0], "same_results": same, "rows": [
