@@ -19,7 +19,7 @@ import numpy as np
 
 from khepera.kinematics import wrap_angle
 
-from .lattice import Lattice, bilinear_grid, fast_winners
+from .lattice import Lattice, SortedSamples, bilinear_grid, fast_winners
 from .schedules import exp_schedule
 
 # Directions of the weighted offset covariance with a variance below this [lattice units^2]
@@ -250,12 +250,15 @@ def smoothing_weights(lattice: Lattice, n_r: np.ndarray, sigma: float | None, ll
 
 def assign(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float):
     """Winners s (n,), counts n_r (N,) and per-neuron means m_r (N, 2) of the lists (eq. 33).
+    ``V``: the samples (n, 2) [m, rad], or a ``SortedSamples`` of them.
 
     The angle mean is taken neuron-relative on the circle: m_r = w_r + mean(wrap(a_v - a_r)),
     so a neuron near +-pi whose list holds samples from both sides of the cut (the winner rule
     wraps) gets a mean near +-pi, not near 0. Empty neurons get m_r = w_r (weight 0 anyway).
     """
     s = fast_winners(w, V, K, b, g)
+    if isinstance(V, SortedSamples):
+        V = V.V
     N = len(w)
     n_r = np.bincount(s, minlength=N).astype(float)
     off = np.column_stack([V[:, 0] - w[s, 0], wrap_angle(V[:, 1] - w[s, 1])])
@@ -638,8 +641,9 @@ class BatchTrainer:
         phis = exp_schedule(*_as_pair(self.phi, "phi"), n_bgd)
         history = []
         s = None
+        sorted_V = SortedSamples(V)  # (the samples sorted by angle once, for every assignment)
         for it in range(n_it):
-            new, s, n_r = batch_map_step(w, V, lattice, K, b, g, sig[it], self.lls)
+            new, s, n_r = batch_map_step(w, sorted_V, lattice, K, b, g, sig[it], self.lls)
             dw = float(np.sqrt(np.mean(np.sum((new - w) ** 2, axis=1))))
             w = new
             history.append({"phase": "map", "iteration": it, "sigma": float(sig[it]),
@@ -648,7 +652,7 @@ class BatchTrainer:
             self._report(history[-1])
             if callback:
                 callback("map", it, w, M)
-        s, n_r, _ = assign(w, V, K, b, g)  # w is fixed from here on: the lists are too
+        s, n_r, _ = assign(w, sorted_V, K, b, g)  # w is fixed from here on: the lists are too
         qe = quantisation_error(w, V, s, b, g)
         mom = ListMoments.of(V, C, s, len(w))
         mom_fit, P = m_moments(V, C, s, len(w), m_rule, float(d_scale), float(nlms_eps))

@@ -119,79 +119,108 @@ def winners(w: np.ndarray, U: np.ndarray, K: int, b: float, g: float) -> np.ndar
     return cand[np.arange(len(U)), np.argmin(q2, axis=1)]
 
 
-def fast_winners(w: np.ndarray, V: np.ndarray, K: int, b: float, g: float) -> np.ndarray:
-    """The winners of :func:`learning.lattice.winners` (eqs. 9-11) without comparing every
-    sample with every neuron.
+def _windows(a: np.ndarray, width: int) -> np.ndarray:
+    """Every run of ``width`` consecutive entries of the contiguous 1-D array ``a``: the rows of
+    a view (len(a) - width + 1, width), no copy."""
+    return np.ndarray((len(a) - width + 1, width), a.dtype, a, 0, (a.itemsize, a.itemsize))
 
-    The neurons are sorted by angle around the circle. Going left and right from a sample's
-    angle, the angle differences grow, so its K nearest neurons in angle (eq. 9) are the first
-    p on the left and the first K - p on the right, p found by merging the two sorted sides
-    (a two-pointer count): a contiguous run of K neurons in the sorted order. Q (eqs. 10-11)
-    is then evaluated on that run only. Rows where the K-th place is a tie in angle (the
-    lower indices must win, e.g. a column of equal angles) are handed to ``winners``; ties in Q
-    go to the lower index. The answer equals ``winners`` except, at most, in ties that only
+
+class SortedSamples:
+    """Samples V (n, 2) [m, rad] prepared once for many :func:`fast_winners` calls with
+    changing weights (the batch map's iterations): their wrapped angles in ascending order
+    (``a``; ``perm`` the order, stable; ``d`` the distances in that order) and, per K, those
+    rows repeated as :func:`fast_winners` subtracts them (contiguous, no broadcasting)."""
+
+    def __init__(self, V: np.ndarray):
+        self.V = np.asarray(V, dtype=float).reshape(-1, 2)
+        a = wrap_angle(self.V[:, 1])
+        self.perm = np.argsort(a, kind="stable")
+        self.a = a[self.perm]
+        self.d = self.V[self.perm, 0]
+        self.n = len(self.V)
+        self._rows: dict[int, tuple] = {}
+
+    def rows(self, K: int) -> tuple:
+        """(a repeated 2K + 2 times (n, 2K+2), a and d repeated K times (n, K), the flat
+        offsets of the rows of those two shapes)."""
+        got = self._rows.get(K)
+        if got is None:
+            n, W = self.n, 2 * K + 2
+            got = self._rows[K] = (np.repeat(self.a, W).reshape(n, W),
+                                   np.repeat(self.a, K).reshape(n, K),
+                                   np.repeat(self.d, K).reshape(n, K),
+                                   np.arange(n) * W, np.arange(n) * K)
+        return got
+
+
+def fast_winners(w: np.ndarray, V, K: int, b: float, g: float) -> np.ndarray:
+    """The winners of :func:`learning.lattice.winners` (eqs. 9-11) without comparing every
+    sample with every neuron. ``V``: samples (n, 2) [m, rad], or a :class:`SortedSamples` of
+    them (prepared once for many calls).
+
+    The neurons are sorted by angle around the circle (unrolled with K + 1 neurons of padding
+    each side, shifted by -+2 pi), the samples too. A sample's K nearest neurons in angle
+    (eq. 9) are then a contiguous run of the sorted order: the first p on its left and the
+    first K - p on its right. Going left and right from the sample's angle the angle
+    differences grow, so the test "j-th on the left < (K-1-j)-th on the right" is true for
+    j < p and false from p on, and p is read off it at once for all samples. Q (eqs. 10-11)
+    is evaluated on the run only. Rows where the K-th place is a tie in angle (the lower
+    indices must win, e.g. a column of equal angles) are handed to ``winners``; ties in Q go
+    to the lower index. The answer equals ``winners`` except, at most, in ties that only
     rounding decides. Falls back to ``winners`` when 2K + 2 >= N.
     """
     w = np.asarray(w, dtype=float)
-    V = np.asarray(V, dtype=float).reshape(-1, 2)
+    smp = V if isinstance(V, SortedSamples) else SortedSamples(V)
+    V, n = smp.V, smp.n
     N = len(w)
     K = int(min(K, N))
-    if 2 * K + 2 >= N or len(V) == 0:
+    if 2 * K + 2 >= N or n == 0:
         return winners(w, V, K, b, g)
     aw = wrap_angle(w[:, 1])
     order = np.argsort(aw, kind="stable")
     a_sorted = aw[order]
-    # the sorted circle unrolled with P = K + 1 neurons of padding each side, shifted by -+2 pi:
-    # every window of consecutive entries is then a row of a strided view (no index arrays)
     P = K + 1
     idx = np.concatenate([order[-P:], order, order[:P]])
     a_ext = np.concatenate([a_sorted[-P:] - 2 * np.pi, a_sorted, a_sorted[:P] + 2 * np.pi])
-    swv = np.lib.stride_tricks.sliding_window_view
-    av = wrap_angle(V[:, 1])
-    ins = np.searchsorted(a_sorted, av)  # a_sorted[ins - 1] < av <= a_sorted[ins]
-    base = ins + P  # a_ext[base + j]: the (j+1)-th neuron to the right, a_ext[base - 1 - j]
-    # the (j+1)-th to the left; their angle differences grow with j on both sides
-
-    def left(j):
-        return np.abs(a_ext[base - 1 - j] - av)
-
-    def right(j):
-        return np.abs(a_ext[base + j] - av)
-
-    # p (taken from the left) = #{j < K: left(j) < right(K - 1 - j)}: the test is true for
-    # j < p and false from p on (left grows, right(K - 1 - j) shrinks), so a binary search
-    lo = np.zeros(len(V), dtype=np.intp)
-    hi = np.full(len(V), K, dtype=np.intp)
-    for _ in range(K.bit_length()):  # K + 1 possible answers
-        mid = np.minimum((lo + hi) >> 1, K - 1)
-        active = lo < hi
-        true = left(mid) < right(K - 1 - mid)
-        lo = np.where(active & true, mid + 1, lo)
-        hi = np.where(active & ~true, mid, hi)
-    p = lo
-    rows = np.arange(len(V))
-    inf = np.full(len(V), np.inf)
-    thr = np.maximum(np.where(p > 0, left(np.maximum(p - 1, 0)), -inf),
-                     np.where(p < K, right(np.maximum(K - p - 1, 0)), -inf))
-    nxt = np.minimum(left(p), right(K - p))  # the best neurons left out
+    # ins[i] = #{r: a_sorted[r] < a_i} (searchsorted(a_sorted, a)), counted from both orders:
+    # a_ext[ins + P - 1 - j] is the (j+1)-th neuron to the left, a_ext[ins + P + j] to the right
+    m = np.searchsorted(smp.a, a_sorted, side="right")
+    ins = np.cumsum(np.bincount(m, minlength=n + 1)[:n])
+    a_W, a_K, d_K, row_W, row_K = smp.rows(K)
+    W = 2 * K + 2
+    D = _windows(a_ext, W).take(ins, axis=0)  # the 2K + 2 neighbours a_ext[ins + c] ...
+    D -= a_W
+    np.abs(D, out=D)  # ... their angle differences: left(j) = D[:, K - j], right(j) = D[:, P + j]
+    left_nearer = D[:, 1:P] < D[:, P:W - 1]  # column K - 1 - j: left(j) < right(K - 1 - j)
+    first = left_nearer.argmax(axis=1)  # false, then true from column K - p on
+    p = np.where(left_nearer[:, K - 1], K - first, 0)
+    c0 = P - p  # the K-run: D's columns c0 .. c0 + K - 1
+    Df = D.ravel()
+    thr = np.maximum(np.where(p > 0, Df.take(row_W + c0), -np.inf),  # the K-th difference
+                     np.where(p < K, Df.take(row_W + (c0 + K - 1)), -np.inf))
+    nxt = np.minimum(Df.take(row_W + (c0 - 1)), Df.take(row_W + (c0 + K)))  # the best left out
     tie = nxt <= thr
-    start = ins + P - p  # the K-run in a_ext coordinates
-    dda = swv(a_ext, K)[start]
-    dda -= av[:, None]
-    dd = swv(w[idx, 0], K)[start]
-    dd -= V[:, 0, None]
+    start = ins + c0  # the K-run in a_ext's positions
+    dda = _windows(a_ext, K).take(start, axis=0)
+    dda -= a_K
+    dd = _windows(w[idx, 0], K).take(start, axis=0)
+    dd -= d_K
     q2 = dd if b == 1.0 else b * dd  # q2 = b dd dd + g dda dda, as ((b dd) dd) + ((g dda) dda)
     q2 *= dd
     dda2 = dda * g
     dda2 *= dda
     q2 += dda2
     j = q2.argmin(axis=1)
-    best = q2[rows, j]
-    s = idx[start + j]
+    best = q2.ravel().take(row_K + j)
+    s = idx.take(start + j)
     eq = q2 == best[:, None]
-    if np.count_nonzero(eq) > len(V):  # ties in Q somewhere: the lowest index wins
+    if np.count_nonzero(eq) > n:  # ties in Q somewhere: the lowest index wins
         multi = np.count_nonzero(eq, axis=1) > 1
-        s[multi] = np.min(np.where(eq[multi], swv(idx, K)[start[multi]], N), axis=1)
+        s[multi] = np.min(np.where(eq[multi], _windows(idx, K).take(start[multi], axis=0), N),
+                          axis=1)
+    out = np.empty(n, dtype=s.dtype)
+    out[smp.perm] = s
     if tie.any():
-        s[tie] = winners(w, V[tie], K, b, g)
-    return s
+        rows = smp.perm[tie]
+        out[rows] = winners(w, V[rows], K, b, g)
+    return out
