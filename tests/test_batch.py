@@ -17,7 +17,7 @@ from learning.batch import (
     su_corners,
     su_init,
 )
-from learning.lattice import Lattice, fast_winners, winners
+from learning.lattice import Lattice, SortedSamples, fast_winners, winners
 
 
 def test_su_corners_on_a_hand_made_set():
@@ -139,6 +139,21 @@ def test_fast_winners_equal_the_lattice_rule():
         for K in (1, 7, 15):
             for b in (1.0, 0.5):
                 assert np.array_equal(fast_winners(w, V, K, b, 0.1), winners(w, V, K, b, 0.1))
+
+
+def test_fast_winners_with_tied_and_prepared_samples():
+    # samples on the neurons' own angles, repeated angles, the seam at +-pi; the prepared
+    # (sorted once) samples give the same winners as the plain array
+    rng = np.random.default_rng(8)
+    w = np.column_stack([rng.uniform(0, 0.16, 225), rng.uniform(-math.pi, math.pi, 225)])
+    a = np.concatenate([w[:300 // 3, 1], np.repeat(rng.uniform(-3, 3, 20), 10),
+                        np.full(50, math.pi), np.full(50, -math.pi), rng.uniform(-4, 4, 300)])
+    V = np.column_stack([rng.uniform(0, 0.16, len(a)), a])
+    prepared = SortedSamples(V)
+    for K in (3, 15, 30):
+        expect = winners(w, V, K, 1.0, 0.1)
+        assert np.array_equal(fast_winners(w, V, K, 1.0, 0.1), expect)
+        assert np.array_equal(fast_winners(w, prepared, K, 1.0, 0.1), expect)
 
 
 def test_angle_means_wrap_at_the_seam():
