@@ -522,7 +522,9 @@ class BatchTrainer:
     Learned: ``som_`` (a new ExtendedSOM; :meth:`fit` never changes the map it starts
     from), ``w_``, ``M_``, ``history_`` (list of dicts per iteration: phase "map", "bgd" or
     "lstsq", iteration, sigma, phi, qe [Q units], dw and dM (RMS change per neuron), mse_c
-    [units^2] the mean squared error of c = M_s v).
+    [units^2] the mean squared error of c = M_s v). ``history`` False (with ``verbose``
+    False): ``history_`` stays empty and those figures are not computed (batch learning while
+    homing, which only keeps the map); the map is the same.
     """
 
     def __init__(self, som_params=None, iterations: int = 50,
@@ -533,8 +535,10 @@ class BatchTrainer:
                  kmeans: bool = False, m_init_scale: float = 0.1,
                  seed: int = 0, verbose: bool = False, m_rule: str | None = None,
                  d_scale: float | None = None, nlms_eps: float | None = None,
-                 m_fit: str = "gd", ridge: float = 1e-3, lstsq_prior: str = "current"):
+                 m_fit: str = "gd", ridge: float = 1e-3, lstsq_prior: str = "current",
+                 history: bool = True):
         self.som_params = som_params
+        self.history = history
         # shared with the online rule: None = the value of som_params (SOMParams() without)
         self.rho, self.m_rule, self.d_scale, self.nlms_eps = rho, m_rule, d_scale, nlms_eps
         self.sigma_m = sigma_m
@@ -579,7 +583,7 @@ class BatchTrainer:
             if getattr(self, name) > LIMITS["iterations"]:
                 raise ValueError(f"batch {name}={getattr(self, name)!r} must be <= "
                                  f"{LIMITS['iterations']}")
-        for name in ("lls", "kmeans", "verbose"):
+        for name in ("lls", "kmeans", "verbose", "history"):
             if not isinstance(getattr(self, name), bool | np.bool_):
                 raise ValueError(f"batch {name}={getattr(self, name)!r} must be true or false")
         sh = self.shared_()
@@ -640,21 +644,22 @@ class BatchTrainer:
         sig_m = exp_schedule(*_as_pair(sigma_m, "sigma_m"), n_bgd)
         phis = exp_schedule(*_as_pair(self.phi, "phi"), n_bgd)
         history = []
+        record = bool(self.history or self.verbose)  # (the figures only the history holds)
         s = None
         sorted_V = SortedSamples(V)  # (the samples sorted by angle once, for every assignment)
         for it in range(n_it):
             new, s, n_r = batch_map_step(w, sorted_V, lattice, K, b, g, sig[it], self.lls)
-            dw = float(np.sqrt(np.mean(np.sum((new - w) ** 2, axis=1))))
+            if record:
+                dw = float(np.sqrt(np.mean(np.sum((new - w) ** 2, axis=1))))
+                self._record(history, "map", it, float(sig[it]), None, quantisation_error(
+                    new, V, s, b, g), dw, 0.0, None)
             w = new
-            history.append({"phase": "map", "iteration": it, "sigma": float(sig[it]),
-                            "phi": None, "qe": quantisation_error(w, V, s, b, g), "dw": dw,
-                            "dM": 0.0, "mse_c": None})
-            self._report(history[-1])
             if callback:
                 callback("map", it, w, M)
         s, n_r, _ = assign(w, sorted_V, K, b, g)  # w is fixed from here on: the lists are too
-        qe = quantisation_error(w, V, s, b, g)
-        mom = ListMoments.of(V, C, s, len(w))
+        if record:
+            qe = quantisation_error(w, V, s, b, g)
+            mom = ListMoments.of(V, C, s, len(w))
         mom_fit, P = m_moments(V, C, s, len(w), m_rule, float(d_scale), float(nlms_eps))
         if self.m_fit in ("lstsq", "forward"):
             sigma_end = _as_pair(sigma_m, "sigma_m")[1]
@@ -664,11 +669,10 @@ class BatchTrainer:
             else:
                 new, _ = forward_M(M, V, C, w, lattice, K, b, g, sigma_end, float(d_scale),
                                    float(self.ridge), self.lstsq_prior)
-            dM = float(np.sqrt(np.mean(np.sum((new - M) ** 2, axis=(1, 2)))))
+            if record:
+                dM = float(np.sqrt(np.mean(np.sum((new - M) ** 2, axis=(1, 2)))))
+                self._record(history, self.m_fit, 0, sigma_end, None, qe, 0.0, dM, mom.mse(new))
             M = new
-            history.append({"phase": self.m_fit, "iteration": 0, "sigma": sigma_end, "phi": None,
-                            "qe": qe, "dw": 0.0, "dM": dM, "mse_c": mom.mse(M)})
-            self._report(history[-1])
             if callback:
                 callback(self.m_fit, 0, w, M)
             n_bgd = 0
@@ -677,16 +681,21 @@ class BatchTrainer:
             if not np.all(np.isfinite(new)) or np.abs(new).max() > 1e12:
                 raise ValueError(f"batch gradient descent diverged at iteration {it} (rho "
                                  f"{rho}, phi {phis[it]:g}): use a smaller rho or phi")
-            dM = float(np.sqrt(np.mean(np.sum((new - M) ** 2, axis=(1, 2)))))
+            if record:
+                dM = float(np.sqrt(np.mean(np.sum((new - M) ** 2, axis=(1, 2)))))
+                self._record(history, "bgd", it, float(sig_m[it]), float(phis[it]), qe, 0.0, dM,
+                             mom.mse(new))
             M = new
-            history.append({"phase": "bgd", "iteration": it, "sigma": float(sig_m[it]),
-                            "phi": float(phis[it]), "qe": qe, "dw": 0.0, "dM": dM,
-                            "mse_c": mom.mse(M)})
-            self._report(history[-1])
             if callback:
                 callback("bgd", it, w, M)
         self.w_, self.M_, self.history_ = w, M, history
         return self
+
+    def _record(self, history: list, phase: str, it: int, sigma, phi, qe: float, dw: float,
+                dM: float, mse_c) -> None:
+        history.append({"phase": phase, "iteration": it, "sigma": sigma, "phi": phi,
+                        "qe": qe, "dw": dw, "dM": dM, "mse_c": mse_c})
+        self._report(history[-1])
 
     def _report(self, rec: dict) -> None:
         if self.verbose:

@@ -495,7 +495,7 @@ def _pretrain(case: Case, som: ExtendedSOM, sim, rng) -> ExtendedSOM:
     V, C = babble(sim.robot, sim.sensors, case.babble_samples, rng, p.cmin, p.cmax, case.t)
     kw = dict(case.batch)
     kw.setdefault("kmeans", case.pretrain == "kmeans")
-    trainer = BatchTrainer(p, seed=int(rng.integers(2**31)), **kw).fit(V, C)
+    trainer = BatchTrainer(p, seed=int(rng.integers(2**31)), history=False, **kw).fit(V, C)
     return trainer.som_
 
 
@@ -503,5 +503,5 @@ def _batch_update(case: Case, som: ExtendedSOM, V: np.ndarray, C: np.ndarray) ->
     """Case 5.6: batch training on the samples collected while homing, from the current map."""
     from .batch import BatchTrainer
 
-    trainer = BatchTrainer(som.params, **case.batch).fit(V, C, init=som)
+    trainer = BatchTrainer(som.params, history=False, **case.batch).fit(V, C, init=som)
     return trainer.som_

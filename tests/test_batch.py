@@ -221,6 +221,12 @@ def test_schedules_and_reproducibility():
     b = BatchTrainer(None, iterations=5, bgd_iterations=5, seed=3).fit_arrays(V, C, 4, 4, 4, 1,
                                                                               0.1)
     assert np.array_equal(a.w_, b.w_) and np.array_equal(a.M_, b.M_)
+    for m_fit in ("gd", "lstsq"):  # without the history: the same map, nothing recorded
+        kw = dict(iterations=5, bgd_iterations=5, seed=3, m_fit=m_fit)
+        full = BatchTrainer(None, **kw).fit_arrays(V, C, 4, 4, 4, 1, 0.1)
+        bare = BatchTrainer(None, history=False, **kw).fit_arrays(V, C, 4, 4, 4, 1, 0.1)
+        assert np.array_equal(full.w_, bare.w_) and np.array_equal(full.M_, bare.M_)
+        assert bare.history_ == [] and len(full.history_) == (10 if m_fit == "gd" else 6)
 
 
 def test_trainer_fits_an_extended_som():
