@@ -27,16 +27,27 @@ class Lattice:
         self.offsets = diff  # (N, N, 2): r - s at [r, s]
         self.dist2 = np.einsum("rsk,rsk->rs", diff, diff)  # (N, N) squared lattice distances
         self._half_neg_d2 = -0.5 * self.dist2
+        self._h_sigma: float | None = None  # the sigma of the cached rows of h
+        self._h_rows: dict[int, np.ndarray] = {}
 
     def h(self, s, sigma: float | None) -> np.ndarray:
         """Neighbourhood h(r, s) = exp(-|r - s|^2 / (2 sigma^2)) (eq. 14) for all r.
 
-        ``s`` an int gives shape (N,); an int array of winners gives (len(s), N).
+        ``s`` an int gives shape (N,) (read-only: the rows of the last sigma are kept, as an
+        evaluation asks for them again and again); an int array of winners gives (len(s), N).
         ``sigma`` None or 0 gives the single-neuron update (eq. 26): 1 at s, 0 elsewhere.
         """
         if not sigma:
             return (self.dist2[s] == 0).astype(float)
-        return np.exp(self._half_neg_d2[s] * (1.0 / (sigma * sigma)))  # eq. 14
+        if not isinstance(s, int | np.integer):
+            return np.exp(self._half_neg_d2[s] * (1.0 / (sigma * sigma)))  # eq. 14
+        if sigma != self._h_sigma:
+            self._h_sigma, self._h_rows = sigma, {}
+        row = self._h_rows.get(s)
+        if row is None:
+            row = self._h_rows[s] = np.exp(self._half_neg_d2[s] * (1.0 / (sigma * sigma)))
+            row.flags.writeable = False
+        return row
 
     def h_factors(self, sigma: float) -> tuple[np.ndarray, np.ndarray]:
         """Eq. 14 as its two per-axis factors: h(r, s) = hx[i_r, i_s] hy[j_r, j_s], hx (X, X),
