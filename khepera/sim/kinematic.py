@@ -312,9 +312,11 @@ class KinematicBackend:
             before = len(idx)
             if not self_clear:
                 idx.extend(range(i0, i0 + n))
-            elif body._something_within(q):
-                for i in body._sensors_near_something(discs):
-                    idx.extend(range(i0 + i * k, i0 + i * k + k))
+            else:
+                statics, others = body._near_within(q)
+                if statics or others:
+                    for i in body._sensors_near_something(discs, statics, others):
+                        idx.extend(range(i0 + i * k, i0 + i * k + k))
             if len(idx) > before:
                 live.append((body._pose[0], body._pose[1], q))
             i0 += n
@@ -439,30 +441,26 @@ class KinematicBody:
         if self._shell_at != self._pose:
             self._sync_shell()
 
-    def _something_within(self, q: float) -> bool:
-        """May a static body or another robot's shell be within ``q`` [m] of the centre?"""
+    def _near_within(self, q: float) -> tuple[bool, list[KinematicBody]]:
+        """(may a static body be within ``q`` [m] of the centre, the other robots whose shell
+        may be)."""
         x, y = self._pose[0], self._pose[1]
-        if self._field.clearance(x, y) <= q:
-            return True
-        for o in self._others:
-            ox, oy = o._pose[0], o._pose[1]
-            if math.hypot(ox - x, oy - y) <= q + o._shell_r:
-                return True
-        return False
+        others = [o for o in self._others
+                  if math.hypot(o._pose[0] - x, o._pose[1] - y) <= q + o._shell_r]
+        return self._field.clearance(x, y) <= q, others
 
-    def _sensors_near_something(self, discs) -> list[int]:
+    def _sensors_near_something(self, discs, statics: bool, others: list) -> list[int]:
         """The sensors whose disc (robot frame, ``KinematicBackend._ray_bounds``) may meet a
-        static body or another robot's shell."""
+        static body (only looked for if ``statics``) or the shell of one of ``others``. (A
+        sensor left out casts no ray: its rays, all within reach of the centre, could only
+        hit what is within reach + margin of the centre, which ``_near_within`` rules out.)"""
         x, y, th = self._pose
         c, s = math.cos(th), math.sin(th)
         field = self._field
-        if field._grid is None:
-            gx0 = gy0 = 0.0
-            nx = ny = 0
-        else:
+        nx = 0
+        if statics and field._grid is not None:
             gx0, gy0, nx, ny = field._grid
-        clear = field._clear
-        others = self._others
+            clear = field._clear
         seen = []
         for i, (cx, cy, r) in enumerate(discs):
             wx, wy = x + c * cx - s * cy, y + s * cx + c * cy
