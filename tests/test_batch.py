@@ -17,7 +17,7 @@ from learning.batch import (
     su_corners,
     su_init,
 )
-from learning.lattice import Lattice, fast_winners, winners
+from learning.lattice import Lattice, SortedSamples, fast_winners, winners
 
 
 def test_su_corners_on_a_hand_made_set():
@@ -141,6 +141,21 @@ def test_fast_winners_equal_the_lattice_rule():
                 assert np.array_equal(fast_winners(w, V, K, b, 0.1), winners(w, V, K, b, 0.1))
 
 
+def test_fast_winners_with_tied_and_prepared_samples():
+    # samples on the neurons' own angles, repeated angles, the seam at +-pi; the prepared
+    # (sorted once) samples give the same winners as the plain array
+    rng = np.random.default_rng(8)
+    w = np.column_stack([rng.uniform(0, 0.16, 225), rng.uniform(-math.pi, math.pi, 225)])
+    a = np.concatenate([w[:300 // 3, 1], np.repeat(rng.uniform(-3, 3, 20), 10),
+                        np.full(50, math.pi), np.full(50, -math.pi), rng.uniform(-4, 4, 300)])
+    V = np.column_stack([rng.uniform(0, 0.16, len(a)), a])
+    prepared = SortedSamples(V)
+    for K in (3, 15, 30):
+        expect = winners(w, V, K, 1.0, 0.1)
+        assert np.array_equal(fast_winners(w, V, K, 1.0, 0.1), expect)
+        assert np.array_equal(fast_winners(w, prepared, K, 1.0, 0.1), expect)
+
+
 def test_angle_means_wrap_at_the_seam():
     # one neuron at a = 3.1 owns samples at +3.12 and -3.12 (= 3.163): its mean is near pi
     w = np.array([[0.05, 3.1], [0.05, 0.0]])
@@ -206,6 +221,12 @@ def test_schedules_and_reproducibility():
     b = BatchTrainer(None, iterations=5, bgd_iterations=5, seed=3).fit_arrays(V, C, 4, 4, 4, 1,
                                                                               0.1)
     assert np.array_equal(a.w_, b.w_) and np.array_equal(a.M_, b.M_)
+    for m_fit in ("gd", "lstsq"):  # without the history: the same map, nothing recorded
+        kw = dict(iterations=5, bgd_iterations=5, seed=3, m_fit=m_fit)
+        full = BatchTrainer(None, **kw).fit_arrays(V, C, 4, 4, 4, 1, 0.1)
+        bare = BatchTrainer(None, history=False, **kw).fit_arrays(V, C, 4, 4, 4, 1, 0.1)
+        assert np.array_equal(full.w_, bare.w_) and np.array_equal(full.M_, bare.M_)
+        assert bare.history_ == [] and len(full.history_) == (10 if m_fit == "gd" else 6)
 
 
 def test_trainer_fits_an_extended_som():
