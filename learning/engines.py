@@ -219,21 +219,32 @@ def _worker_init(q) -> None:
     _QUEUE = q
 
 
-def _batched(report: Callable[[int], None]) -> tuple[Progress, Callable[[], None]]:
-    """A progress callable that passes counts on in batches, and its flush."""
-    pending = [0]
+def _batched(report: Callable[[int], None],
+             every_s: float = 0.0) -> tuple[Progress, Callable[[], None]]:
+    """A progress callable that passes counts on in batches (at least PROGRESS_EVERY steps,
+    and at least ``every_s`` seconds after the last report), and its flush."""
+    pending, last = [0], [time.monotonic()]
 
     def progress(n: int) -> None:
         pending[0] += n
-        if pending[0] >= PROGRESS_EVERY:
+        if pending[0] >= PROGRESS_EVERY and (
+                not every_s or time.monotonic() - last[0] >= every_s):
             report(pending[0])
-            pending[0] = 0
+            pending[0], last[0] = 0, time.monotonic()
 
     def flush() -> None:
         if pending[0]:
             report(pending[0])
             pending[0] = 0
     return progress, flush
+
+
+# A Ray task reports its progress at most this often [s]: each report is a call of the
+# progress actor, which costs Ray's processes far more than a put on the pool's queue
+# (measured: every 500 steps, Ray's CPU beside a 100000-step run went from +3 % to +9 % of the
+# run's own, docs/RESULTS.md, "Ray against the process pool"). The driver reads the counts
+# every 0.5 s.
+RAY_PROGRESS_EVERY_S = 2.0
 
 
 def _process_call(fn, i, item, pin=None, hint=0):
@@ -412,7 +423,7 @@ def _ray_parts():
         def task(fn, item, counter, pin=None, hint=0):
             if counter is None:
                 return _timed_call(fn, item, None, pin, hint)
-            progress, flush = _batched(lambda n: counter.add.remote(n))
+            progress, flush = _batched(lambda n: counter.add.remote(n), RAY_PROGRESS_EVERY_S)
             result = _timed_call(fn, item, progress, pin, hint)
             flush()
             return result

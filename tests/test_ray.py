@@ -90,28 +90,31 @@ def test_pinned_tasks_get_a_core_each_on_both_engines_and_measure_themselves(tmp
         "import json, os, time\nimport ray\n"
         "from learning.engines import make_engine, start_ray\n"
         "def where(item, progress):\n    time.sleep(0.5)\n"
+        "    for _ in range(4):\n        progress(300)\n"
         "    return sorted(os.sched_getaffinity(0))\n"
         "if __name__ == '__main__':\n"
         "    start_ray(2)\n    out = {'pid': os.getpid(), 'all': sorted(os.sched_getaffinity(0))}\n"
         "    for name in ('process', 'ray'):\n"
         "        for pin in (True, False):\n"
-        "            eng, got = make_engine(name, jobs=2, pin=pin), {}\n"
-        "            eng.map(where, [0, 1], done=got.__setitem__)\n"
-        "            out[name, pin] = [got[0], got[1]], [eng.task_times[i] for i in (0, 1)]\n"
+        "            eng, got, steps = make_engine(name, jobs=2, pin=pin), {}, []\n"
+        "            eng.map(where, [0, 1], progress=steps.append, done=got.__setitem__)\n"
+        "            out[name, pin] = ([got[0], got[1]], [eng.task_times[i] for i in (0, 1)],\n"
+        "                              sum(steps))\n"
         "    ray.shutdown()\n    print(json.dumps({str(k): v for k, v in out.items()}))\n")
     p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=ROOT,
                        timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout.splitlines()[-1])
     for name in ("process", "ray"):
-        cores, times = out[str((name, True))]
+        cores, times, steps = out[str((name, True))]
+        assert steps == 2400  # every step reported, however the engine batches them
         assert all(len(c) == 1 for c in cores) and cores[0] != cores[1]
         assert [t["core"] for t in times] == [c[0] for c in cores]
         for t in times:
             assert t["wall_s"] >= 0.5 and 0 <= t["thread_cpu_s"] <= t["process_cpu_s"] + 0.01
             assert t["end"] - t["start"] >= 0.5
         # the next tasks, unpinned, run where the caller may (the pinned ones put it back)
-        cores, times = out[str((name, False))]
+        cores, times, steps = out[str((name, False))]
         assert cores == [out["all"], out["all"]] and [t["core"] for t in times] == [None] * 2
     assert not list(Path(tempfile.gettempdir()).glob(f"khepera-pin-{out['pid']}-*"))
 
