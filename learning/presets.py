@@ -18,6 +18,9 @@ _NEIGHBOUR = dict(_ONLINE, sigma0=1.2, sigma1=0.1345, sigma_m0=0.6, sigma_m1=0.3
                   output="general")
 
 CASES: dict[str, Case] = {}
+# The thesis' own test cases (SPEC §6; with 5.7, the one-step test on the real robot): the
+# other presets go beyond it
+THESIS_CASES = ("5.2", "5.3", "5.4", "5.5", "5.6", "6")
 
 
 def _add(case: Case) -> None:

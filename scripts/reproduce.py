@@ -6,7 +6,8 @@
     python scripts/reproduce.py --list
     python scripts/reproduce.py 5.7 [--model NAME=MODEL.h5 ...] [--seeds 0-4] [--steps 20000] \
         [--online-case 5.3-nlms] [--batch-case 5.6-nlms] [--feedback 1] --out runs/5.7
-    python scripts/reproduce.py all --runs 5 --steps 100000 --out runs/thesis   # every case
+    python scripts/reproduce.py all --runs 5 --steps 100000 --out runs/all   # every case
+    python scripts/reproduce.py thesis --out runs/thesis   # the thesis' own cases 5.2-5.7, 6
     python scripts/reproduce.py --cases 5.3,5.3-nlms,6-fast --engine ray --out runs
 
 Writes OUT/results.json (parameters, per-run curves, summary), OUT/models/run_K.h5 (trained
@@ -23,7 +24,8 @@ and with the floor (the exact one-arc controller) through ``python -m hil.emulat
 pty, over the emulator seeds --seeds on kinematic and dynamic physics (--physics to choose one),
 and writes OUT/results.json and OUT/fig40_table.md (per point, beside the thesis' Fig. 40).
 
-``all`` (or ``--cases A,B,...``) runs every case (or those) with one progress bar over all runs,
+``all`` (or ``thesis``: the thesis' own cases 5.2-5.6, 6 and 5.7; or ``--cases A,B,...``) runs
+every case (or those) with one progress bar over all runs,
 each set of settings once (an old name kept for a preset, such as 5.6-reach = 5.6-nlms, is
 left out of ``all``; ``--cases`` runs it if named), each case into OUT/CASE (5.7 with its
 own defaults, in a process of its own beside the others: its Fig. 40 mostly waits on the
@@ -52,7 +54,7 @@ from learning.animate import frame_interval, write_animation
 from learning.engines import ENGINES, make_engine
 from learning.experiment import apply_settings, check_speeds
 from learning.plots import plot_curves, plot_lattice, plot_trajectory
-from learning.presets import CASES
+from learning.presets import CASES, THESIS_CASES
 from learning.runs import plan_case, run_plans
 
 
@@ -117,7 +119,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("case", nargs="?", help="case name (see --list), or all")
+    ap.add_argument("case", nargs="?",
+                    help="case name (see --list), all, or thesis (the thesis' own cases)")
     ap.add_argument("--cases", default=None, help="comma-separated case names (OUT/CASE each)")
     ap.add_argument("--list", action="store_true", help="list the cases and exit")
     ap.add_argument("--runs", type=int, default=5)
@@ -174,6 +177,7 @@ def _print_cases() -> None:
         print(f"{name:<{width}}  {case.description}")
     print(f"{'5.7':<{width}}  the real robot's one-step test (Fig. 40) through the "
           "emulator, with the floor")
+    print(f"\nthesis = the thesis' own cases: {', '.join(THESIS_CASES)}, 5.7; all = every case")
 
 
 def _plan_job(args) -> _Job:
@@ -189,7 +193,7 @@ def _plan_job(args) -> _Job:
         check_speeds(case, robot)
     make_engine(args.engine, args.jobs, args.address)  # checked before anything is written
     snaps = _snapshot_steps(args)
-    many = args.case == "all" or args.cases is not None
+    many = args.case in ("all", "thesis") or args.cases is not None
     root = args.out or Path("runs")
     outs = [root / n for n in names] if many else [args.out or Path("runs") / args.case]
     animate_every, anim_path = _animation(args, cases, outs, many)
@@ -340,8 +344,8 @@ def _run_57(args) -> int:
 
 
 def _case_names(args) -> list[str]:
-    """The cases asked for: CASE, all (every preset, then 5.7), or --cases A,B (one-line
-    ValueError if unknown)."""
+    """The cases asked for: CASE, all (every preset, then 5.7), thesis (the thesis' own cases,
+    then 5.7) or --cases A,B (one-line ValueError if unknown)."""
     known = list(CASES) + ["5.7"]
     if args.cases is not None:
         if args.case is not None:
@@ -351,6 +355,8 @@ def _case_names(args) -> list[str]:
             raise ValueError("--cases: give comma-separated case names")
     elif args.case == "all":
         names = distinct_cases(list(CASES)) + ["5.7"]
+    elif args.case == "thesis":
+        names = list(THESIS_CASES) + ["5.7"]
     elif args.case is None:
         raise ValueError("give a CASE, all or --cases (see --list)")
     else:

@@ -147,6 +147,15 @@ def test_all_runs_each_set_of_settings_once():
     assert len(keys) == len(names)
 
 
+def test_thesis_names_the_thesis_own_cases():
+    import argparse
+
+    reproduce = script("reproduce")
+    names = reproduce._case_names(argparse.Namespace(case="thesis", cases=None))
+    assert names == ["5.2", "5.3", "5.4", "5.5", "5.6", "6", "5.7"]
+    assert all(n in CASES for n in names[:-1])
+
+
 def test_bad_case_lists_are_one_line_errors(tmp_path, capsys, monkeypatch):
     reproduce = script("reproduce")
     for args in (["--cases", "5.3,nope"], ["all", "--cases", "5.3"], ["--cases", "5.3,5.3"],
