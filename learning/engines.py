@@ -426,6 +426,10 @@ def _ray_parts():
             progress, flush = _batched(lambda n: counter.add.remote(n), RAY_PROGRESS_EVERY_S)
             result = _timed_call(fn, item, progress, pin, hint)
             flush()
+            # an actor runs one caller's calls in order: once this one is done, every count
+            # of this task is in the counter before the driver sees the task finished (the
+            # reports themselves are not waited for, and could reach it after its last take)
+            ray.get(counter.add.remote(0))
             return result
 
         _COUNTER_CLS = ray.remote(num_cpus=0)(Counter)
