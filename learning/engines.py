@@ -183,15 +183,15 @@ def _timed_call(fn, item, progress, pin: str | None, hint: int) -> tuple[Any, di
     return result, times
 
 
+_PIN_MAPS = [0]  # maps this process has pinned (each map's lock files get a tag of their own)
+
+
 def _pin_tag(pin: bool, name: str) -> str | None:
     """A tag of its own for one map's core locks (None: not pinned)."""
     if not pin:
         return None
     _PIN_MAPS[0] += 1
     return f"{os.getpid()}-{name}-{_PIN_MAPS[0]}"
-
-
-_PIN_MAPS = [0]
 
 
 def _unpin(tag: str | None) -> None:

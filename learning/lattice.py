@@ -132,7 +132,9 @@ def winners(w: np.ndarray, U: np.ndarray, K: int, b: float, g: float) -> np.ndar
 
 def _windows(a: np.ndarray, width: int) -> np.ndarray:
     """Every run of ``width`` consecutive entries of the contiguous 1-D array ``a``: the rows of
-    a view (len(a) - width + 1, width), no copy."""
+    a view (len(a) - width + 1, width), no copy. (numpy's ``sliding_window_view`` gives the
+    same view, but its argument checks cost ~50 us a call, more than the rest of a window's
+    use here; ``fast_winners`` makes three per call, hundreds of calls per fit.)"""
     return np.ndarray((len(a) - width + 1, width), a.dtype, a, 0, (a.itemsize, a.itemsize))
 
 
