@@ -239,14 +239,6 @@ def _batched(report: Callable[[int], None],
     return progress, flush
 
 
-# A Ray task reports its progress at most this often [s]: each report is a call of the
-# progress actor, which costs Ray's processes far more than a put on the pool's queue
-# (measured: every 500 steps, Ray's CPU beside a 100000-step run went from +3 % to +9 % of the
-# run's own, docs/RESULTS.md, "Ray against the process pool"). The driver reads the counts
-# every 0.5 s.
-RAY_PROGRESS_EVERY_S = 2.0
-
-
 def _process_call(fn, i, item, pin=None, hint=0):
     """Run one item in a worker; return (result, steps reported for it on the queue, the
     task's times: :func:`_timed_call`)."""
@@ -399,42 +391,42 @@ def start_ray(jobs: int | None = None, address: str | None = None) -> None:
              _system_config=dict(LOCAL_RAY_CONFIG), **kw)
 
 
-_COUNTER_CLS = None
+# A Ray task passes its run's progress on at most this often [s]: each report is an object
+# that Ray's processes carry to the caller, which costs them far more than a put on the pool's
+# queue (measured with a progress actor: every 500 steps, Ray's CPU beside a 100000-step run
+# went from +3 % to +9 % of the run's own, docs/RESULTS.md, "Ray against the process pool").
+RAY_PROGRESS_EVERY_S = 2.0
+
 _TASK = None
 
 
-def _ray_parts():
-    """The progress counter actor and the task, made once per process (Ray must be imported)."""
-    global _COUNTER_CLS, _TASK
+def _ray_task():
+    """The Ray task, made once per process (Ray must be imported): a generator that runs one
+    call in this Ray worker's child process (:mod:`learning.child`) and yields ("steps", n)
+    as the call's progress comes in (at most every RAY_PROGRESS_EVERY_S, if ``report``), then
+    ("done", bytes of (result, times)) or ("error", bytes of the exception)."""
+    global _TASK
     if _TASK is None:
         ray = _ray()
 
-        class Counter:
-            def __init__(self) -> None:
-                self.n = 0
+        def task(blob: bytes, report: bool):
+            from .child import worker_child
 
-            def add(self, n: int) -> None:
-                self.n += n
+            pending, last = 0, time.monotonic()
+            for kind, payload in worker_child().call(blob):
+                if kind != "steps":
+                    if pending:
+                        yield "steps", pending
+                    yield kind, payload
+                    return
+                if report:
+                    pending += payload
+                    if time.monotonic() - last >= RAY_PROGRESS_EVERY_S:
+                        yield "steps", pending
+                        pending, last = 0, time.monotonic()
 
-            def take(self) -> int:
-                n, self.n = self.n, 0
-                return n
-
-        def task(fn, item, counter, pin=None, hint=0):
-            if counter is None:
-                return _timed_call(fn, item, None, pin, hint)
-            progress, flush = _batched(lambda n: counter.add.remote(n), RAY_PROGRESS_EVERY_S)
-            result = _timed_call(fn, item, progress, pin, hint)
-            flush()
-            # an actor runs one caller's calls in order: once this one is done, every count
-            # of this task is in the counter before the driver sees the task finished (the
-            # reports themselves are not waited for, and could reach it after its last take)
-            ray.get(counter.add.remote(0))
-            return result
-
-        _COUNTER_CLS = ray.remote(num_cpus=0)(Counter)
         _TASK = ray.remote(num_cpus=1, max_retries=0)(task)
-    return _COUNTER_CLS, _TASK
+    return _TASK
 
 
 class RayEngine(_EngineBase):
@@ -459,7 +451,6 @@ class RayEngine(_EngineBase):
         start_ray(self.jobs, self.address)
         return True
 
-
     def _map(self, fn, items, progress, done) -> None:
         ray = _ray()
         main = threading.current_thread() is threading.main_thread()
@@ -467,33 +458,38 @@ class RayEngine(_EngineBase):
         started = self.init()
         if main and term is not None:
             signal.signal(signal.SIGTERM, term)  # ray.init installs its own, which aborts
-        refs: list = []
+        gens: list = []
         tag, self.task_times = _pin_tag(self.pin, self.name), {}
         slots = self.jobs or len(items)
         try:
-            counter_cls, task = _ray_parts()
-            counter = counter_cls.remote() if progress is not None else None
-            refs = [task.remote(fn, item, counter, tag, i % slots)
-                    for i, item in enumerate(items)]
-            index = {ref: i for i, ref in enumerate(refs)}
-            pending = list(refs)
-            last = 0.0
+            import pickle
+
+            from ray import cloudpickle  # a function of the caller's script goes by value
+
+            task = _ray_task()
+            gens = [task.remote(cloudpickle.dumps((fn, item, tag, i % slots)),
+                                progress is not None) for i, item in enumerate(items)]
+            index = {id(g): i for i, g in enumerate(gens)}
+            pending = list(gens)
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1, timeout=0.25)
-                for ref in ready:
-                    result, self.task_times[index[ref]] = ray.get(ref)
+                for gen in ready:
+                    kind, payload = ray.get(next(gen))
+                    if kind == "steps":
+                        progress(payload)
+                        pending.append(gen)
+                        continue
+                    if kind == "error":
+                        raise pickle.loads(payload)
+                    result, self.task_times[index[id(gen)]] = pickle.loads(payload)
                     if done is not None:
-                        done(index[ref], result)
-                if counter is not None and (ready or time.monotonic() - last > 0.5):
-                    progress(ray.get(counter.take.remote()))
-                    last = time.monotonic()
-            if counter is not None:
-                progress(ray.get(counter.take.remote()))
-        except KeyboardInterrupt:
-            _ignore_sigterm()
-            for ref in refs:
+                        done(index[id(gen)], result)
+        except BaseException as exc:  # an interrupt, or a run that failed: stop the others
+            if isinstance(exc, KeyboardInterrupt):
+                _ignore_sigterm()
+            for gen in gens:
                 try:
-                    ray.cancel(ref, force=True)
+                    ray.cancel(gen, force=True)
                 except Exception:  # noqa: BLE001 - finished or already gone
                     pass
             raise

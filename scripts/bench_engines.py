@@ -99,7 +99,7 @@ class CpuMeter:
     """CPU time (user + system) of this process and of every process below it, sampled from
     /proc every ``every`` seconds while inside ``with``, split into the workers that run the
     runs (the pool's workers; Ray's worker processes, idle or not) and the engine's other
-    processes (Ray's GCS, raylet, agents, monitors, the progress actor; the pool's fork server
+    processes (Ray's GCS, raylet, agents, monitors; the pool's fork server
     and resource tracker). A process started inside counts from its start; the CPU a process
     spends in its last ``every`` seconds before it exits is not seen. A sample costs about 2 ms
 of CPU of this process (counted in its "driver" CPU)."""
@@ -157,8 +157,8 @@ of CPU of this process (counted in its "driver" CPU)."""
         workers = other = 0.0
         for key, (comm, ppid, cpu, cmd) in self.last.items():
             used = cpu - self.first[key]
-            ray_worker = comm.startswith("ray::") and not comm.startswith(_RAY_AGENTS) \
-                and comm != "ray::Counter"
+            ray_worker = (comm.startswith("ray::") and not comm.startswith(_RAY_AGENTS)) \
+                or "learning.child" in cmd  # a Ray task's child process, which runs the run
             pool_worker = (ppid in servers and key[0] not in servers) or (
                 ppid == 0 and comm not in ("gcs_server", "raylet") and "ray/" not in cmd
                 and "multiprocessing" not in cmd)
@@ -304,7 +304,7 @@ def _parser() -> argparse.ArgumentParser:
                     "pool (a check of --paired: 1 expected)")
     ap.add_argument("--progress", action="store_true",
                     help="the runs report their progress as under reproduce.py's progress bar "
-                    "(the pool through a queue, Ray through an actor)")
+                    "(the pool through a queue, Ray through its tasks' streamed returns)")
     ap.add_argument("--engines", default=",".join(ENGINES),
                     help=f"the engines to run, of {','.join(ENGINES)} (process always runs)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
