@@ -12,7 +12,10 @@ KeyboardInterrupt; what the finished items returned has already gone to ``done``
 ``process``: forked local processes (``jobs`` of them, default: the cores). ``ray``: each item a
 Ray task of one CPU, on a local Ray started for the call (``jobs`` CPUs) or on the cluster at
 ``address`` ("auto", "HOST:6379", "ray://HOST:10001"); needs ``pip install -e ".[ray]"``.
-The same function on the same item returns the same result on either engine.
+A Ray task runs its item in a child process of its Ray worker (:mod:`learning.child`: the
+work runs as fast there as in a pool worker, not slower as inside Ray's worker) and streams
+its progress back as generator returns. The same function on the same item returns the same
+result on either engine.
 
 ``pin=True``: each task runs on a core of its own (:func:`_pinned`), on either engine alike.
 After ``map``, ``engine.task_times[i]`` holds what item ``i``'s task measured of itself

@@ -83,6 +83,32 @@ def test_a_local_ray_runs_its_tasks_at_the_callers_priority():
     assert worker == caller
 
 
+def test_a_ray_task_runs_its_call_outside_rays_worker_and_passes_errors_on():
+    # the call runs in a child process of the Ray worker, which is not connected to Ray;
+    # a call that raises raises the same in the caller, a child that dies is named
+    code = ("import os, sys\nfrom learning.engines import make_engine\n"
+            "def where(item, progress):\n"
+            "    if item == 'raise':\n        raise ValueError('bad item')\n"
+            "    if item == 'die':\n        os._exit(3)\n"
+            "    ray = sys.modules.get('ray')\n"
+            "    with open(f'/proc/{os.getppid()}/comm') as f:\n"
+            "        return bool(ray and ray.is_initialized()), f.read().strip()\n"
+            "eng, got = make_engine('ray', jobs=1), {}\n"
+            "eng.map(where, ['ok'], done=got.__setitem__)\nprint(*got[0])\n"
+            "for item in ('raise', 'die'):\n"
+            "    try:\n        eng.map(where, [item])\n"
+            "    except Exception as exc:\n"
+            "        text = ' '.join(str(exc).split())\n"
+            "        print(type(exc).__name__, isinstance(exc, ValueError), text)\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr
+    ok, raised, died = p.stdout.splitlines()[:3]
+    assert ok.startswith("False ray::")
+    assert raised == "ValueError True bad item"
+    assert "child process" in died and "exit code 3" in died
+
+
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs 2 cores")
 def test_pinned_tasks_get_a_core_each_on_both_engines_and_measure_themselves(tmp_path):
     script = tmp_path / "pin.py"  # a file: the pool's fork server imports it (once Ray is in)
