@@ -5,7 +5,8 @@ a process-pool worker, while the same run in a plain child process of the task m
 pool's (docs/RESULTS.md, "Ray against the process pool"): the cost comes with Ray's core
 library (its threads, its event loop) in the run's process. So a Ray task
 (:mod:`learning.engines`) hands its call to a :class:`Child`: one per Ray worker, started by
-its first task and kept while the worker lives, a plain Python that does not load Ray.
+its first task and kept while the worker lives, a plain Python that does not load Ray. A Ray
+Tune trial does the same through :func:`run_in_child`.
 
 The call crosses as bytes that the caller pickled; the Ray worker passes them on unread, so it
 never imports the work's modules (the child imports them, once).
@@ -113,6 +114,19 @@ def worker_child() -> Child:
     if not _CHILD:
         _CHILD.append(Child())
     return _CHILD[0]
+
+
+def run_in_child(fn, item: Any) -> Any:
+    """``fn(item, None)`` in this process's child (:func:`worker_child`): its result, or the
+    exception it raised, raised here. For work that runs in a Ray worker outside
+    :mod:`learning.engines` (Ray Tune's trials, ``scripts/sweep.py``)."""
+    blob = pickle.dumps((fn, item, None, 0), protocol=pickle.HIGHEST_PROTOCOL)
+    for kind, payload in worker_child().call(blob):
+        if kind == "done":
+            return pickle.loads(payload)[0]
+        if kind == "error":
+            raise pickle.loads(payload)
+    raise RuntimeError("the run's child process answered nothing")  # not reached
 
 
 def _error_blob(exc: BaseException) -> bytes:

@@ -104,6 +104,12 @@ def run_trial(spec: SweepSpec, point: dict[str, str], run: int) -> dict:
             "learning": rec["learning"]}
 
 
+def trial_task(trial: tuple[SweepSpec, dict[str, str], int], progress=None) -> dict:
+    """:func:`run_trial` of ``trial`` = (spec, point, run) as an engine task
+    (``fn(item, progress)``; its progress is not reported)."""
+    return run_trial(*trial)
+
+
 def summarise_trials(params: list[str], trials: list[dict]) -> list[dict]:
     """Trials (each: its parameter values, ``run`` and run_trial's metrics) grouped by point:
     runs, mean / std / median of MPE, mean / std of MSD, capped targets summed; grid order."""

@@ -36,10 +36,11 @@ from pathlib import Path
 import numpy as np
 
 from khepera.params import parse_overrides
+from learning.child import run_in_child
 from learning.engines import start_ray
 from learning.experiment import apply_settings
 from learning.presets import CASES
-from learning.sweep import SweepSpec, numeric, parse_grid, run_trial, summarise_trials
+from learning.sweep import SweepSpec, numeric, parse_grid, summarise_trials, trial_task
 
 PARAM_PREFIX = "p:"
 
@@ -49,7 +50,9 @@ def _trainable(config: dict, spec: SweepSpec) -> None:
     from ray import tune
 
     point = {k[len(PARAM_PREFIX):]: v for k, v in config.items() if k.startswith(PARAM_PREFIX)}
-    m = run_trial(spec, point, int(config["run"]))
+    # the run itself in a child process of the trial's Ray worker: faster than inside Ray's
+    # worker (docs/RESULTS.md, "Ray against the process pool"), the same numbers
+    m = run_in_child(trial_task, (spec, point, int(config["run"])))
     tune.report({k: (json.dumps(v) if isinstance(v, dict) else v) for k, v in m.items()})
 
 
