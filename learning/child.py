@@ -78,19 +78,23 @@ class Child:
     def call(self, blob: bytes) -> Iterator[tuple[str, Any]]:
         """Hand the child one call (``blob``: the pickle of ``(fn, item, pin, hint)``) and
         yield its frames up to and including its ("done", ...) or ("error", ...) one.
-        RuntimeError if the child dies first."""
+        RuntimeError if the child dies first. If the caller stops reading before the last
+        frame, the child is ended (its frames would reach the next call)."""
+        answered = False
         try:
             self.to.write(_HEADER.pack(len(blob)) + blob)
             self.to.flush()
-            while True:
+            while not answered:
                 frame = receive(self.frm)
+                answered = frame[0] != "steps"
                 yield frame
-                if frame[0] != "steps":
-                    return
         except (EOFError, BrokenPipeError):
             code = self.proc.wait()
             raise RuntimeError(f"the run's child process (pid {self.proc.pid}) died "
                                f"with exit code {code}") from None
+        finally:
+            if not answered:
+                self.close()
 
     def close(self) -> None:
         """End the child (it exits when its pipe closes; killed if it is busy)."""

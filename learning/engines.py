@@ -222,18 +222,16 @@ def _worker_init(q) -> None:
     _QUEUE = q
 
 
-def _batched(report: Callable[[int], None],
-             every_s: float = 0.0) -> tuple[Progress, Callable[[], None]]:
-    """A progress callable that passes counts on in batches (at least PROGRESS_EVERY steps,
-    and at least ``every_s`` seconds after the last report), and its flush."""
-    pending, last = [0], [time.monotonic()]
+def _batched(report: Callable[[int], None]) -> tuple[Progress, Callable[[], None]]:
+    """A progress callable that passes counts on in batches of at least PROGRESS_EVERY steps,
+    and its flush."""
+    pending = [0]
 
     def progress(n: int) -> None:
         pending[0] += n
-        if pending[0] >= PROGRESS_EVERY and (
-                not every_s or time.monotonic() - last[0] >= every_s):
+        if pending[0] >= PROGRESS_EVERY:
             report(pending[0])
-            pending[0], last[0] = 0, time.monotonic()
+            pending[0] = 0
 
     def flush() -> None:
         if pending[0]:

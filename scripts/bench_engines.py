@@ -96,7 +96,8 @@ def _cmdline(pid: int) -> str:
 
 
 class CpuMeter:
-    """CPU time (user + system) of this process and of every process below it, sampled from
+    """CPU time (user + system) of this process and of every process below it (``root``: of
+    that process and every process below it instead; "driver" is still this one's), sampled from
     /proc every ``every`` seconds while inside ``with``, split into the workers that run the
     runs (the pool's workers; Ray's worker processes, idle or not) and the engine's other
     processes (Ray's GCS, raylet, agents, monitors; the pool's fork server
@@ -104,8 +105,8 @@ class CpuMeter:
     spends in its last ``every`` seconds before it exits is not seen. A sample costs about 2 ms
 of CPU of this process (counted in its "driver" CPU)."""
 
-    def __init__(self, every: float = 0.5) -> None:
-        self.every = every
+    def __init__(self, every: float = 0.5, root: int | None = None) -> None:
+        self.every, self.root = every, root  # root: that process and its tree, not this one's
         self.first: dict[tuple[int, int], float] = {}
         self.last: dict[tuple[int, int], tuple[str, int, float, str]] = {}
         self._stop = threading.Event()
@@ -137,7 +138,11 @@ of CPU of this process (counted in its "driver" CPU)."""
             if name.isdigit() and (info := _proc(int(name))) is not None:
                 infos[int(name)] = info
                 parents.setdefault(info[1], []).append(int(name))
-        todo, me = list(parents.get(os.getpid(), [])), os.getpid()
+        me = os.getpid()
+        if self.root is None:
+            todo = list(parents.get(me, []))
+        else:
+            todo = [self.root] if self.root in infos else []
         while todo:
             pid = todo.pop()
             todo.extend(parents.get(pid, []))

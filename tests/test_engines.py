@@ -36,6 +36,40 @@ def test_process_engine_maps_reports_progress_and_results():
     assert sum(steps) == 706  # batched, but every step arrives
 
 
+def _steps_then(x, progress):
+    for _ in range(x):
+        progress(250)
+    if x == 3:
+        raise ArithmeticError(f"no {x}")
+    print("a run may print: it does not reach the frames")
+    return {"x": x}
+
+
+def test_a_child_runs_calls_reports_steps_and_errors_and_is_ended_if_left():
+    import pickle
+
+    from learning.child import Child
+
+    child = Child()
+    try:
+        frames = list(child.call(pickle.dumps((_steps_then, 4, None, 0))))
+        assert frames[:-1] == [("steps", 500), ("steps", 500)]  # batches of >= 500
+        result, times = pickle.loads(frames[-1][1])
+        assert frames[-1][0] == "done" and result == {"x": 4} and times["pid"] == child.proc.pid
+        *steps, (kind, payload) = child.call(pickle.dumps((_steps_then, 3, None, 0)))
+        assert steps == [("steps", 500)]
+        assert kind == "error" and repr(pickle.loads(payload)) == "ArithmeticError('no 3')"
+        frames = list(child.call(pickle.dumps((_steps_then, 1, None, 0))))  # the same child
+        assert frames[-1][0] == "done" and child.alive()
+        # a caller that stops reading before the answer: the child is ended, not reused
+        calls = child.call(pickle.dumps((_steps_then, 8, None, 0)))
+        assert next(calls) == ("steps", 500)
+        calls.close()
+        assert not child.alive()
+    finally:
+        child.close()
+
+
 def test_engine_names_are_checked():
     with pytest.raises(ValueError, match="unknown engine"):
         make_engine("spark")
