@@ -31,6 +31,7 @@ import signal
 import struct
 import subprocess
 import sys
+import threading
 import traceback
 from collections.abc import Iterator
 from typing import IO, Any
@@ -47,6 +48,11 @@ def send(f: IO[bytes], obj: Any) -> None:
 
 def receive(f: IO[bytes]) -> Any:
     """Read one frame; EOFError if the other side has closed its end (or died)."""
+    return pickle.loads(_receive_bytes(f))
+
+
+def _receive_bytes(f: IO[bytes]) -> bytes:
+    """One frame's bytes, unpickled; EOFError as :func:`receive`."""
     head = f.read(_HEADER.size)
     if len(head) < _HEADER.size:
         raise EOFError
@@ -54,7 +60,45 @@ def receive(f: IO[bytes]) -> Any:
     data = f.read(n)
     if len(data) < n:
         raise EOFError
-    return pickle.loads(data)
+    return data
+
+
+class ChildDied(RuntimeError):
+    """The child process ended before it answered a call (killed, or crashed)."""
+
+
+def _spawn(start):
+    """``start()`` (it starts a process), from a thread that lives as long as this process.
+    PR_SET_PDEATHSIG follows the thread that started the child, not the process: a child
+    started from a thread that ends (a Ray Tune trial's) would get SIGTERM then. The main
+    thread starts it itself; any other asks one daemon thread, started on first need."""
+    if threading.current_thread() is threading.main_thread():
+        return start()
+    import queue
+
+    with _SPAWN_LOCK:
+        if not _SPAWNER:
+            requests: queue.Queue = queue.Queue()
+
+            def serve() -> None:
+                while True:
+                    fn, box = requests.get()
+                    try:
+                        box.put((True, fn()))
+                    except BaseException as exc:  # noqa: BLE001 - raised in the asker
+                        box.put((False, exc))
+            threading.Thread(target=serve, name="learning.child spawner", daemon=True).start()
+            _SPAWNER.append(requests)
+    box: queue.Queue = queue.Queue(maxsize=1)
+    _SPAWNER[0].put((start, box))
+    ok, value = box.get()
+    if not ok:
+        raise value
+    return value
+
+
+_SPAWNER: list = []  # the spawner thread's queue of requests, once started
+_SPAWN_LOCK = threading.Lock()
 
 
 class Child:
@@ -63,10 +107,15 @@ class Child:
     def __init__(self) -> None:
         to_child, to_parent = os.pipe(), os.pipe()
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "learning.child", str(to_child[0]), str(to_parent[1]),
-             str(os.getpid())], pass_fds=(to_child[0], to_parent[1]), env=env,
-            stdin=subprocess.DEVNULL)
+        try:
+            self.proc = _spawn(lambda: subprocess.Popen(
+                [sys.executable, "-m", "learning.child", str(to_child[0]), str(to_parent[1]),
+                 str(os.getpid())], pass_fds=(to_child[0], to_parent[1]), env=env,
+                stdin=subprocess.DEVNULL))
+        except BaseException:
+            for fd in (*to_child, *to_parent):
+                os.close(fd)
+            raise
         os.close(to_child[0])
         os.close(to_parent[1])
         self.to = os.fdopen(to_child[1], "wb")
@@ -78,8 +127,9 @@ class Child:
     def call(self, blob: bytes) -> Iterator[tuple[str, Any]]:
         """Hand the child one call (``blob``: the pickle of ``(fn, item, pin, hint)``) and
         yield its frames up to and including its ("done", ...) or ("error", ...) one.
-        RuntimeError if the child dies first. If the caller stops reading before the last
-        frame, the child is ended (its frames would reach the next call)."""
+        :class:`ChildDied` (a RuntimeError) if the child dies first. If the caller stops
+        reading before the last frame, the child is ended (its frames would reach the next
+        call)."""
         answered = False
         try:
             self.to.write(_HEADER.pack(len(blob)) + blob)
@@ -90,8 +140,8 @@ class Child:
                 yield frame
         except (EOFError, BrokenPipeError):
             code = self.proc.wait()
-            raise RuntimeError(f"the run's child process (pid {self.proc.pid}) died "
-                               f"with exit code {code}") from None
+            raise ChildDied(f"the run's child process (pid {self.proc.pid}) died "
+                            f"with exit code {code}") from None
         finally:
             if not answered:
                 self.close()
@@ -123,8 +173,13 @@ def worker_child() -> Child:
 def run_in_child(fn, item: Any) -> Any:
     """``fn(item, None)`` in this process's child (:func:`worker_child`): its result, or the
     exception it raised, raised here. For work that runs in a Ray worker outside
-    :mod:`learning.engines` (Ray Tune's trials, ``scripts/sweep.py``)."""
-    blob = pickle.dumps((fn, item, None, 0), protocol=pickle.HIGHEST_PROTOCOL)
+    :mod:`learning.engines` (Ray Tune's trials, ``scripts/sweep.py``); ``fn`` may be one of
+    the caller's ``__main__`` (pickled by value, with Ray's cloudpickle)."""
+    try:
+        from ray import cloudpickle as dumper
+    except ImportError:
+        dumper = pickle
+    blob = dumper.dumps((fn, item, None, 0), protocol=pickle.HIGHEST_PROTOCOL)
     for kind, payload in worker_child().call(blob):
         if kind == "done":
             return pickle.loads(payload)[0]
@@ -134,12 +189,18 @@ def run_in_child(fn, item: Any) -> Any:
 
 
 def _error_blob(exc: BaseException) -> bytes:
-    """The pickle of ``exc``, or of a RuntimeError with its traceback if it cannot be."""
+    """The pickle of ``exc`` with this process's traceback of it as a note, or of a
+    RuntimeError with that traceback if ``exc`` cannot be pickled and unpickled again (an
+    exception whose ``__init__`` does not take its ``args`` pickles but does not unpickle)."""
+    text = "".join(traceback.format_exception(exc))
     try:
-        return pickle.dumps(exc)
-    except Exception:  # noqa: BLE001 - any exception type may fail to pickle
-        text = "".join(traceback.format_exception(exc))
-        return pickle.dumps(RuntimeError(f"in the run's child process:\n{text}"))
+        exc.add_note(f"in the run's child process (pid {os.getpid()}):\n{text.rstrip()}")
+        blob = pickle.dumps(exc)
+        pickle.loads(blob)
+        return blob
+    except Exception:  # noqa: BLE001 - any exception type may fail to pickle or unpickle
+        return pickle.dumps(RuntimeError(f"{type(exc).__name__}: {exc} (in the run's child "
+                                         f"process, pid {os.getpid()})\n{text}"))
 
 
 def main(argv: list[str]) -> int:
@@ -151,14 +212,19 @@ def main(argv: list[str]) -> int:
     _die_with_parent()
     if os.getppid() != int(argv[2]):  # the parent died before that took effect
         return 0
+    for fd in argv[:2]:  # not to processes that a run may start
+        os.set_inheritable(int(fd), False)
     frm, to = os.fdopen(int(argv[0]), "rb"), os.fdopen(int(argv[1]), "wb")
     while True:
         try:
-            fn, item, pin, hint = receive(frm)
+            blob = _receive_bytes(frm)
         except EOFError:
             return 0
         progress, flush = _batched(lambda n: send(to, ("steps", n)))
         try:
+            # a call that cannot be unpickled here (a module the caller has and this
+            # process cannot import) is an error of that call, passed on as any other
+            fn, item, pin, hint = pickle.loads(blob)
             result = _timed_call(fn, item, progress, pin, hint)
             flush()
             send(to, ("done", pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL)))

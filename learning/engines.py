@@ -67,7 +67,11 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, turned into an interrupt of the caller so that it stops like Ctrl-C."""
 
 
+_SIGTERM_SEEN = [False]  # a SIGTERM has arrived inside sigterm_as_interrupt
+
+
 def _on_sigterm(signum, frame) -> None:
+    _SIGTERM_SEEN[0] = True
     raise Terminated()
 
 
@@ -80,6 +84,7 @@ def sigterm_as_interrupt() -> Iterator[None]:
             or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL):
         yield
         return
+    _SIGTERM_SEEN[0] = False
     signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         yield
@@ -294,7 +299,14 @@ class _EngineBase:
         if not items:
             return
         with sigterm_as_interrupt():
-            self._map(fn, items, progress, done)
+            try:
+                self._map(fn, items, progress, done)
+            except KeyboardInterrupt as exc:
+                # Ray's blocking calls turn the handler's Terminated into a plain
+                # KeyboardInterrupt: the caller must still tell SIGTERM from Ctrl-C
+                if _SIGTERM_SEEN[0] and not isinstance(exc, Terminated):
+                    raise Terminated() from exc
+                raise
 
 
 def _start_method() -> str:
@@ -411,20 +423,25 @@ def _ray_task():
         ray = _ray()
 
         def task(blob: bytes, report: bool):
-            from .child import worker_child
+            import pickle
+
+            from .child import ChildDied, worker_child
 
             pending, last = 0, time.monotonic()
-            for kind, payload in worker_child().call(blob):
-                if kind != "steps":
-                    if pending:
-                        yield "steps", pending
-                    yield kind, payload
-                    return
-                if report:
-                    pending += payload
-                    if time.monotonic() - last >= RAY_PROGRESS_EVERY_S:
-                        yield "steps", pending
-                        pending, last = 0, time.monotonic()
+            try:
+                for kind, payload in worker_child().call(blob):
+                    if kind != "steps":
+                        if pending:
+                            yield "steps", pending
+                        yield kind, payload
+                        return
+                    if report:
+                        pending += payload
+                        if time.monotonic() - last >= RAY_PROGRESS_EVERY_S:
+                            yield "steps", pending
+                            pending, last = 0, time.monotonic()
+            except ChildDied as exc:  # the run's error, as the caller's, not Ray's
+                yield "error", pickle.dumps(exc)
 
         _TASK = ray.remote(num_cpus=1, max_retries=0)(task)
     return _TASK
@@ -456,7 +473,19 @@ class RayEngine(_EngineBase):
         ray = _ray()
         main = threading.current_thread() is threading.main_thread()
         term = signal.getsignal(signal.SIGTERM) if main else None
-        started = self.init()
+        try:
+            started = self.init()
+        except (KeyboardInterrupt, SystemExit) as exc:
+            # Ctrl-C or SIGTERM while Ray starts (ray.init's own SIGTERM handler exits with
+            # code 15): stop the processes it has started, and stop as anywhere else
+            if isinstance(exc, SystemExit) and exc.code != signal.SIGTERM:
+                raise
+            _ignore_sigterm()
+            with contextlib.suppress(Exception):
+                ray.shutdown()
+            if isinstance(exc, SystemExit):
+                raise Terminated() from None
+            raise
         if main and term is not None:
             signal.signal(signal.SIGTERM, term)  # ray.init installs its own, which aborts
         gens: list = []

@@ -145,6 +145,12 @@ def run_plans(plans: list[Plan], engine: str = "process", jobs: int | None = Non
                 done=lambda i, result: book.done(*todo[i], result))
     except KeyboardInterrupt as exc:
         interrupted, by = True, "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
+    except Exception:  # a run failed (the engine stopped the others): keep what was measured
+        if bar is not None:
+            bar.close()
+            bar = None
+        book.finish_rest(True, "error")
+        raise
     finally:
         if bar is not None:
             bar.close()

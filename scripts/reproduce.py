@@ -51,6 +51,7 @@ import numpy as np
 from khepera.config import LIMITS, check_int, check_seed
 from khepera.params import parse_overrides
 from learning.animate import frame_interval, write_animation
+from learning.child import ChildDied
 from learning.engines import ENGINES, make_engine
 from learning.experiment import apply_settings, check_speeds
 from learning.plots import plot_curves, plot_lattice, plot_trajectory
@@ -98,6 +99,10 @@ def main(argv: list[str] | None = None) -> int:
         _stop_57(side)
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except ChildDied as exc:  # a run's process was killed: results.json holds the rest
+        _stop_57(side)
+        print(f"error: {exc}; results.json holds what the runs measured", file=sys.stderr)
+        return 1
     except BaseException:
         _stop_57(side)
         raise

@@ -70,6 +70,55 @@ def test_a_child_runs_calls_reports_steps_and_errors_and_is_ended_if_left():
         child.close()
 
 
+class _NoArgs(Exception):
+    def __init__(self, a, b):  # pickles, but does not unpickle (its args are one string)
+        super().__init__(f"{a}-{b}")
+
+
+def _raises_no_args(x, progress):
+    raise _NoArgs(x, 2)
+
+
+def test_a_childs_errors_reach_the_caller_and_a_thread_that_ends_leaves_it_alive():
+    import pickle
+    import threading
+    import time
+    import types
+
+    from learning.child import Child
+
+    box = []
+    t = threading.Thread(target=lambda: box.append(Child()))  # as a Ray Tune trial's thread
+    t.start()
+    t.join()
+    child = box[0]
+    try:
+        time.sleep(0.5)  # PR_SET_PDEATHSIG would have ended it with the thread
+        assert child.alive()
+        # a call the child cannot unpickle (a module only the caller has): an error of it
+        mod = types.ModuleType("only_in_the_caller")
+        exec("def f(x, progress):\n    return x\n", mod.__dict__)
+        sys.modules[mod.__name__] = mod
+        try:
+            blob = pickle.dumps((mod.f, 1, None, 0))
+        finally:
+            del sys.modules[mod.__name__]
+        (kind, payload), = child.call(blob)
+        exc = pickle.loads(payload)
+        assert kind == "error" and isinstance(exc, ModuleNotFoundError), exc
+        assert "only_in_the_caller" in str(exc)
+        assert any("child process" in note for note in exc.__notes__)  # its traceback
+        # an exception that would not unpickle in the caller: a RuntimeError that names it
+        (kind, payload), = child.call(pickle.dumps((_raises_no_args, 1, None, 0)))
+        exc = pickle.loads(payload)
+        assert kind == "error" and type(exc) is RuntimeError
+        assert str(exc).startswith("_NoArgs: 1-2 (in the run's child process")
+        frames = list(child.call(pickle.dumps((_steps_then, 1, None, 0))))  # still in use
+        assert frames[-1][0] == "done" and child.alive()
+    finally:
+        child.close()
+
+
 def test_engine_names_are_checked():
     with pytest.raises(ValueError, match="unknown engine"):
         make_engine("spark")

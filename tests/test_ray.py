@@ -44,6 +44,13 @@ def _descendants(pid: int) -> set[int]:
     return out
 
 
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
 def _alive(pids: set[int]) -> set[int]:
     p = subprocess.run(["ps", "-eo", "pid=,stat="], capture_output=True, text=True)
     running = {int(a) for a, st in (line.split() for line in p.stdout.splitlines())
@@ -160,14 +167,42 @@ def test_interrupting_a_ray_run_cancels_its_tasks(tmp_path, sig):
     assert len(ray_procs) >= 3  # Ray's own processes and the two runs' workers
     proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=120)
-    assert proc.returncode in (130, 143), stderr
+    # Ray's blocking calls turn SIGTERM's Terminated into a plain KeyboardInterrupt: still 143
+    assert proc.returncode == (143 if sig == signal.SIGTERM else 130), stderr
     res = json.loads((out / "results.json").read_text())
+    assert res["interrupted_by"] == ("SIGTERM" if sig == signal.SIGTERM else "SIGINT")
     assert res["interrupted"] is True and len(res["runs"]) == 2
     assert all(r["curve"]["step"] and r.get("incomplete") for r in res["runs"])
     deadline = time.time() + 30  # Ray's processes go with the local Ray
     while time.time() < deadline and _alive(ray_procs):
         time.sleep(0.5)
     assert not _alive(ray_procs)
+
+
+def test_a_killed_runs_child_is_a_one_line_error_and_results_keep_what_was_measured(tmp_path):
+    out = tmp_path / "r"
+    proc = subprocess.Popen([sys.executable, str(REPRODUCE), "5.3", "--runs", "2", "--steps",
+                             "200000", "--eval-every", "100", "--set", "n_eval=3", "--out",
+                             str(out), "--no-progress", "--engine", "ray", "--jobs", "2"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "runs").glob("run_*.json"))) < 2:
+        time.sleep(0.3)
+    below = _descendants(proc.pid)
+    children = [pid for pid in below if b"learning.child" in _cmdline(pid)]
+    assert len(children) == 2, children
+    os.kill(children[0], signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 1, stderr
+    assert stderr.startswith("error: ") and stderr.count("\n") == 1, stderr
+    assert f"(pid {children[0]}) died with exit code -9" in stderr
+    res = json.loads((out / "results.json").read_text())
+    assert res["interrupted"] is True and res["interrupted_by"] == "error"
+    assert len(res["runs"]) == 2 and all(r["curve"]["step"] for r in res["runs"])
+    deadline = time.time() + 30  # the other run was cancelled; Ray's processes went with Ray
+    while time.time() < deadline and _alive(below):
+        time.sleep(0.5)
+    assert not _alive(below)
 
 
 def test_sweep_runs_a_grid_resumes_and_matches_reproduce(tmp_path):
