@@ -139,9 +139,14 @@ def run_plans(plans: list[Plan], engine: str = "process", jobs: int | None = Non
     book.finish_complete()
     bar = _progress_bar(plans, todo) if progress_bar and todo else None
     interrupted, by = False, None
-    fn = functools.partial(run_task, host=socket.gethostname()) if eng.name == "ray" else run_task
+    fn, items = run_task, [cfg for _, cfg in todo]
+    if eng.name == "ray":
+        fn = functools.partial(run_task, host=socket.gethostname())
+        # a Ray worker's working directory is its cluster's (``ray start``'s), not the
+        # caller's: a relative OUT (the default runs/CASE) is made absolute here
+        items = [dataclasses.replace(cfg, out=os.path.abspath(cfg.out)) for cfg in items]
     try:
-        eng.map(fn, [cfg for _, cfg in todo], progress=bar.update if bar else None,
+        eng.map(fn, items, progress=bar.update if bar else None,
                 done=lambda i, result: book.done(*todo[i], result))
     except KeyboardInterrupt as exc:
         interrupted, by = True, "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
