@@ -264,3 +264,16 @@ def test_case_57_runs_beside_the_other_cases(small_som, tmp_path, run_script):
     res57 = json.loads((out / "5.7" / "results.json").read_text())
     assert set(res57["summary"]["kinematic"]) == {"floor", "tiny"}
     assert "Fig. 40" in (out / "RESULTS.md").read_text()
+
+
+def test_side_by_side_measures_two_commands_at_once(tmp_path):
+    out = tmp_path / "sbs.json"
+    p = run(ROOT / "scripts" / "side_by_side.py", "--out", str(out),
+            "scripts/reproduce.py --list", "scripts/reproduce.py --list")
+    assert p.returncode == 0, p.stderr
+    got = json.loads(out.read_text())
+    assert [r["returncode"] for r in got["commands"]] == [0, 0]
+    assert all(r["cpu_s"] > 0 and r["wall_s"] > 0 for r in got["commands"])
+    assert got["cpu_ratio"] == got["commands"][1]["cpu_s"] / got["commands"][0]["cpu_s"]
+    p = run(ROOT / "scripts" / "side_by_side.py", "nothing.py", "scripts/reproduce.py --list")
+    assert p.returncode == 2 and p.stderr.startswith("error: ") and p.stderr.count("\n") == 1
