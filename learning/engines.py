@@ -98,6 +98,15 @@ def _ignore_sigterm() -> None:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
+def _ignore_sigint():
+    """After a Ctrl-C, while the Ray engine stops its tasks and Ray: a second Ctrl-C must not
+    cut that short (seen: one 0.3 s after the first, inside ray.shutdown, ended the caller
+    with exit code 1 and nothing written). The handler to put back, or None."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _die_with_parent() -> None:
     """Linux: this worker gets SIGTERM when its parent dies (even by SIGKILL)."""
     try:
@@ -481,14 +490,18 @@ class RayEngine(_EngineBase):
             if isinstance(exc, SystemExit) and exc.code != signal.SIGTERM:
                 raise
             _ignore_sigterm()
+            sigint = _ignore_sigint()
             with contextlib.suppress(Exception):
                 ray.shutdown()
+            if sigint is not None:
+                signal.signal(signal.SIGINT, sigint)
             if isinstance(exc, SystemExit):
                 raise Terminated() from None
             raise
         if main and term is not None:
             signal.signal(signal.SIGTERM, term)  # ray.init installs its own, which aborts
         gens: list = []
+        sigint = None  # the SIGINT handler to put back once Ray is stopped
         tag, self.task_times = _pin_tag(self.pin, self.name), {}
         slots = self.jobs or len(items)
         try:
@@ -517,6 +530,7 @@ class RayEngine(_EngineBase):
         except BaseException as exc:  # an interrupt, or a run that failed: stop the others
             if isinstance(exc, KeyboardInterrupt):
                 _ignore_sigterm()
+                sigint = _ignore_sigint()
             for gen in gens:
                 try:
                     ray.cancel(gen, force=True)
@@ -527,3 +541,5 @@ class RayEngine(_EngineBase):
             _unpin(tag)
             if started:
                 ray.shutdown()
+            if sigint is not None:
+                signal.signal(signal.SIGINT, sigint)

@@ -152,7 +152,7 @@ def test_pinned_tasks_get_a_core_each_on_both_engines_and_measure_themselves(tmp
     assert not list(Path(tempfile.gettempdir()).glob(f"khepera-pin-{out['pid']}-*"))
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, "SIGINT twice"])
 def test_interrupting_a_ray_run_cancels_its_tasks(tmp_path, sig):
     out = tmp_path / "r"
     proc = subprocess.Popen([sys.executable, str(REPRODUCE), "5.3", "--runs", "2", "--steps",
@@ -165,7 +165,12 @@ def test_interrupting_a_ray_run_cancels_its_tasks(tmp_path, sig):
     time.sleep(1.0)
     ray_procs = _descendants(proc.pid)
     assert len(ray_procs) >= 3  # Ray's own processes and the two runs' workers
-    proc.send_signal(sig)
+    if sig == "SIGINT twice":  # the second while the engine stops its tasks and Ray
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+    else:
+        proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=120)
     # Ray's blocking calls turn SIGTERM's Terminated into a plain KeyboardInterrupt: still 143
     assert proc.returncode == (143 if sig == signal.SIGTERM else 130), stderr
