@@ -107,6 +107,24 @@ def _ignore_sigint():
     return signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _shutdown_ray(ray, stopping: bool) -> None:
+    """``ray.shutdown()`` with Ctrl-C held back: one that lands inside it ends the caller with
+    exit code 1, no message and nothing more written (seen: Ctrl-C 0.2 s after the last run
+    was done, before reproduce.py's figures). A Ctrl-C held back raises KeyboardInterrupt
+    after it, unless the caller is ``stopping`` already (an interrupt or an error)."""
+    if threading.current_thread() is not threading.main_thread():
+        ray.shutdown()
+        return
+    held: list[int] = []
+    old = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
+    try:
+        ray.shutdown()
+    finally:
+        signal.signal(signal.SIGINT, old)
+    if held and not stopping:
+        raise KeyboardInterrupt
+
+
 def _die_with_parent() -> None:
     """Linux: this worker gets SIGTERM when its parent dies (even by SIGKILL)."""
     try:
@@ -501,7 +519,7 @@ class RayEngine(_EngineBase):
         if main and term is not None:
             signal.signal(signal.SIGTERM, term)  # ray.init installs its own, which aborts
         gens: list = []
-        sigint = None  # the SIGINT handler to put back once Ray is stopped
+        sigint, stopping = None, False  # the SIGINT handler to put back once Ray is stopped
         tag, self.task_times = _pin_tag(self.pin, self.name), {}
         slots = self.jobs or len(items)
         try:
@@ -528,6 +546,7 @@ class RayEngine(_EngineBase):
                     if done is not None:
                         done(index[id(gen)], result)
         except BaseException as exc:  # an interrupt, or a run that failed: stop the others
+            stopping = True
             if isinstance(exc, KeyboardInterrupt):
                 _ignore_sigterm()
                 sigint = _ignore_sigint()
@@ -540,6 +559,6 @@ class RayEngine(_EngineBase):
         finally:
             _unpin(tag)
             if started:
-                ray.shutdown()
+                _shutdown_ray(ray, stopping)
             if sigint is not None:
                 signal.signal(signal.SIGINT, sigint)

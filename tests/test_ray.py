@@ -184,6 +184,28 @@ def test_interrupting_a_ray_run_cancels_its_tasks(tmp_path, sig):
     assert not _alive(ray_procs)
 
 
+def test_ctrl_c_while_a_local_ray_shuts_down_still_writes_the_figures(tmp_path):
+    # the runs are done (their cases' lines printed); Ray is shutting down when Ctrl-C comes
+    out = tmp_path / "w"
+    proc = subprocess.Popen([sys.executable, "-u", str(REPRODUCE), "--cases", "5.3-nlms,6-fast",
+                             "--runs", "2", "--steps", "600", "--eval-every", "300", "--set",
+                             "n_eval=3", "--out", str(out), "--no-progress", "--engine", "ray",
+                             "--jobs", "2"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    cases = 0
+    while cases < 2:
+        line = proc.stdout.readline()
+        assert line, proc.stderr.read()
+        cases += line.startswith("case ")
+    time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr  # was 1, with nothing written after the runs
+    assert "interrupted" in stdout
+    for case in ("5.3-nlms", "6-fast"):
+        assert (out / case / "curves.png").stat().st_size > 0
+
+
 def test_a_killed_runs_child_is_a_one_line_error_and_results_keep_what_was_measured(tmp_path):
     out = tmp_path / "r"
     proc = subprocess.Popen([sys.executable, str(REPRODUCE), "5.3", "--runs", "2", "--steps",
