@@ -496,15 +496,16 @@ class RayEngine(_EngineBase):
         start_ray(self.jobs, self.address)
         return True
 
-    def _map(self, fn, items, progress, done) -> None:
+    def _start(self) -> bool:
+        """:meth:`init`, and on Ctrl-C or SIGTERM while Ray starts (ray.init's own SIGTERM
+        handler exits with code 15): stop the processes it has started, and stop as anywhere
+        else (KeyboardInterrupt or :class:`Terminated`). True if this call started Ray."""
         ray = _ray()
         main = threading.current_thread() is threading.main_thread()
         term = signal.getsignal(signal.SIGTERM) if main else None
         try:
             started = self.init()
         except (KeyboardInterrupt, SystemExit) as exc:
-            # Ctrl-C or SIGTERM while Ray starts (ray.init's own SIGTERM handler exits with
-            # code 15): stop the processes it has started, and stop as anywhere else
             if isinstance(exc, SystemExit) and exc.code != signal.SIGTERM:
                 raise
             _ignore_sigterm()
@@ -518,33 +519,45 @@ class RayEngine(_EngineBase):
             raise
         if main and term is not None:
             signal.signal(signal.SIGTERM, term)  # ray.init installs its own, which aborts
+        return started
+
+    def _collect(self, gens: list, progress, done) -> None:
+        """Wait on the tasks' generators (``gens``, item i's at i) until every one has given
+        its result: pass on their steps to ``progress``, their results to ``done``, raise the
+        first error a run raised."""
+        import pickle
+
+        ray = _ray()
+        index = {id(g): i for i, g in enumerate(gens)}
+        pending = list(gens)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1, timeout=0.25)
+            for gen in ready:
+                kind, payload = ray.get(next(gen))
+                if kind == "steps":
+                    progress(payload)
+                    pending.append(gen)
+                    continue
+                if kind == "error":
+                    raise pickle.loads(payload)
+                result, self.task_times[index[id(gen)]] = pickle.loads(payload)
+                if done is not None:
+                    done(index[id(gen)], result)
+
+    def _map(self, fn, items, progress, done) -> None:
+        ray = _ray()
+        started = self._start()
         gens: list = []
         sigint, stopping = None, False  # the SIGINT handler to put back once Ray is stopped
         tag, self.task_times = _pin_tag(self.pin, self.name), {}
         slots = self.jobs or len(items)
         try:
-            import pickle
-
             from ray import cloudpickle  # a function of the caller's script goes by value
 
             task = _ray_task()
             gens = [task.remote(cloudpickle.dumps((fn, item, tag, i % slots)),
                                 progress is not None) for i, item in enumerate(items)]
-            index = {id(g): i for i, g in enumerate(gens)}
-            pending = list(gens)
-            while pending:
-                ready, pending = ray.wait(pending, num_returns=1, timeout=0.25)
-                for gen in ready:
-                    kind, payload = ray.get(next(gen))
-                    if kind == "steps":
-                        progress(payload)
-                        pending.append(gen)
-                        continue
-                    if kind == "error":
-                        raise pickle.loads(payload)
-                    result, self.task_times[index[id(gen)]] = pickle.loads(payload)
-                    if done is not None:
-                        done(index[id(gen)], result)
+            self._collect(gens, progress, done)
         except BaseException as exc:  # an interrupt, or a run that failed: stop the others
             stopping = True
             if isinstance(exc, KeyboardInterrupt):
