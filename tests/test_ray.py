@@ -77,15 +77,21 @@ def test_ray_engine_writes_the_same_results_as_the_process_pool(tmp_path):
                 (tmp_path / "process" / case / name).read_bytes()
 
 
+def _python(code: str) -> subprocess.CompletedProcess:
+    """``python -c code`` in the project's directory; it must succeed."""
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                       timeout=300)
+    assert p.returncode == 0, p.stderr
+    return p
+
+
 def test_a_local_ray_runs_its_tasks_at_the_callers_priority():
     # Ray's own default would be nice 15 (worker_niceness), below the process pool's workers
     code = ("import os\nfrom learning.engines import make_engine\n"
             "def nice(item, progress):\n    return os.nice(0)\n"
             "got = {}\nmake_engine('ray', jobs=1).map(nice, [0], done=got.__setitem__)\n"
             "print(got[0], os.nice(0))\n")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
-                       timeout=300)
-    assert p.returncode == 0, p.stderr
+    p = _python(code)
     worker, caller = p.stdout.split()
     assert worker == caller
 
@@ -107,9 +113,7 @@ def test_a_ray_task_runs_its_call_outside_rays_worker_and_passes_errors_on():
             "    except Exception as exc:\n"
             "        text = ' '.join(str(exc).split())\n"
             "        print(type(exc).__name__, isinstance(exc, ValueError), text)\n")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
-                       timeout=300)
-    assert p.returncode == 0, p.stderr
+    p = _python(code)
     ok, raised, died = p.stdout.splitlines()[:3]
     assert ok.startswith("False ray::")
     assert raised == "ValueError True bad item"
@@ -152,9 +156,9 @@ def test_pinned_tasks_get_a_core_each_on_both_engines_and_measure_themselves(tmp
     assert not list(Path(tempfile.gettempdir()).glob(f"khepera-pin-{out['pid']}-*"))
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, "SIGINT twice"])
-def test_interrupting_a_ray_run_cancels_its_tasks(tmp_path, sig):
-    out = tmp_path / "r"
+def _long_ray_runs(out: Path) -> subprocess.Popen:
+    """reproduce.py with two long runs on a local Ray, once both runs have written their first
+    evaluation into ``out``."""
     proc = subprocess.Popen([sys.executable, str(REPRODUCE), "5.3", "--runs", "2", "--steps",
                              "200000", "--eval-every", "100", "--set", "n_eval=3", "--out",
                              str(out), "--no-progress", "--engine", "ray", "--jobs", "2"],
@@ -162,6 +166,13 @@ def test_interrupting_a_ray_run_cancels_its_tasks(tmp_path, sig):
     deadline = time.time() + 120
     while time.time() < deadline and len(list((out / "runs").glob("run_*.json"))) < 2:
         time.sleep(0.3)
+    return proc
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, "SIGINT twice"])
+def test_interrupting_a_ray_run_cancels_its_tasks(tmp_path, sig):
+    out = tmp_path / "r"
+    proc = _long_ray_runs(out)
     time.sleep(1.0)
     ray_procs = _descendants(proc.pid)
     assert len(ray_procs) >= 3  # Ray's own processes and the two runs' workers
@@ -208,13 +219,7 @@ def test_ctrl_c_while_a_local_ray_shuts_down_still_writes_the_figures(tmp_path):
 
 def test_a_killed_runs_child_is_a_one_line_error_and_results_keep_what_was_measured(tmp_path):
     out = tmp_path / "r"
-    proc = subprocess.Popen([sys.executable, str(REPRODUCE), "5.3", "--runs", "2", "--steps",
-                             "200000", "--eval-every", "100", "--set", "n_eval=3", "--out",
-                             str(out), "--no-progress", "--engine", "ray", "--jobs", "2"],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
-    while time.time() < deadline and len(list((out / "runs").glob("run_*.json"))) < 2:
-        time.sleep(0.3)
+    proc = _long_ray_runs(out)
     below = _descendants(proc.pid)
     children = [pid for pid in below if b"learning.child" in _cmdline(pid)]
     assert len(children) == 2, children
