@@ -52,7 +52,7 @@ def receive(f: IO[bytes]) -> Any:
 
 
 def _receive_bytes(f: IO[bytes]) -> bytes:
-    """One frame's bytes, unpickled; EOFError as :func:`receive`."""
+    """One frame's bytes, not yet unpickled; EOFError as :func:`receive`."""
     head = f.read(_HEADER.size)
     if len(head) < _HEADER.size:
         raise EOFError
