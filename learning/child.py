@@ -41,7 +41,11 @@ _HEADER = struct.Struct("<Q")
 
 def send(f: IO[bytes], obj: Any) -> None:
     """Write one frame holding ``obj``'s pickle."""
-    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    _send_bytes(f, pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _send_bytes(f: IO[bytes], data: bytes) -> None:
+    """Write one frame holding ``data`` (a pickle already)."""
     f.write(_HEADER.pack(len(data)) + data)
     f.flush()
 
@@ -132,8 +136,7 @@ class Child:
         call)."""
         answered = False
         try:
-            self.to.write(_HEADER.pack(len(blob)) + blob)
-            self.to.flush()
+            _send_bytes(self.to, blob)
             while not answered:
                 frame = receive(self.frm)
                 answered = frame[0] != "steps"
@@ -180,12 +183,16 @@ def run_in_child(fn, item: Any) -> Any:
     except ImportError:
         dumper = pickle
     blob = dumper.dumps((fn, item, None, 0), protocol=pickle.HIGHEST_PROTOCOL)
-    for kind, payload in worker_child().call(blob):
-        if kind == "done":
-            return pickle.loads(payload)[0]
-        if kind == "error":
-            raise pickle.loads(payload)
-    raise RuntimeError("the run's child process answered nothing")  # not reached
+    *_, last = worker_child().call(blob)  # (its steps: fn gets no progress here)
+    return answer(*last)[0]
+
+
+def answer(kind: str, payload: bytes) -> tuple[Any, dict]:
+    """A call's last frame: (result, the task's times) of a ("done", ...) one; a ("error",
+    ...) one raises the exception the call raised."""
+    if kind == "error":
+        raise pickle.loads(payload)
+    return pickle.loads(payload)
 
 
 def _error_blob(exc: BaseException) -> bytes:

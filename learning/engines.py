@@ -525,7 +525,7 @@ class RayEngine(_EngineBase):
         """Wait on the tasks' generators (``gens``, item i's at i) until every one has given
         its result: pass on their steps to ``progress``, their results to ``done``, raise the
         first error a run raised."""
-        import pickle
+        from .child import answer
 
         ray = _ray()
         index = {id(g): i for i, g in enumerate(gens)}
@@ -538,9 +538,7 @@ class RayEngine(_EngineBase):
                     progress(payload)
                     pending.append(gen)
                     continue
-                if kind == "error":
-                    raise pickle.loads(payload)
-                result, self.task_times[index[id(gen)]] = pickle.loads(payload)
+                result, self.task_times[index[id(gen)]] = answer(kind, payload)
                 if done is not None:
                     done(index[id(gen)], result)
 

@@ -54,7 +54,8 @@ def run_both(commands: list[list[str]], every: float = 0.25) -> list[dict]:
         raise
     rows = []
     for argv, p, m, w in zip(commands, procs, meters, walls, strict=True):
-        cpu = sum(m.last[k][2] - m.first[k] for k in m.last)
+        split = m.split()  # (its "driver" is this process, not part of the command)
+        cpu = split["workers_cpu_s"] + split["engine_other_cpu_s"]
         rows.append({"command": shlex.join(argv), "returncode": p.returncode, "wall_s": w,
                      "cpu_s": cpu, "processes": len(m.last)})
     return rows
