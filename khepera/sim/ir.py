@@ -29,27 +29,28 @@ class IRSensors:
         self.params = params
         self.rng = rng
         self.layout = layout if layout is not None else sensors.RayLayout(params)
-        self._u = np.empty((0, N_IR))
+        self._u: list[list[float]] = []
         self._next = 0
         # the clean reading of sensors whose rays all miss (0 for every shipped model)
         miss = sensors.response(params.ir_model, np.full(len(self.layout.starts),
                                                          params.ir_range), params.ir_range)
         self.blind = not self.layout.combine(miss).any()
 
-    def noise(self) -> np.ndarray:
+    def noise(self) -> list[float]:
         """The next 8 draws u ~ U[-1, 1] of the IR stream (taken ``NOISE_BLOCK`` x 8 at a
         time: the same numbers as one call per reading)."""
         if self._next == len(self._u):
-            self._u = self.rng.uniform(-1.0, 1.0, (NOISE_BLOCK, N_IR))
+            self._u = self.rng.uniform(-1.0, 1.0, (NOISE_BLOCK, N_IR)).tolist()
             self._next = 0
         self._next += 1
         return self._u[self._next - 1]
 
 
-def counts(clean: np.ndarray, noise: float, u: np.ndarray) -> np.ndarray:
-    """Integer readings: ``clean`` x (1 + noise u), clipped to 0..1023, rounded."""
-    noisy = clean * (1.0 + noise * u)
-    return np.rint(np.minimum(np.maximum(noisy, 0.0), 1023.0)).astype(int)
+def counts(clean, noise: float, u) -> list[int]:
+    """Integer readings of the clean readings ``clean`` (floats) with noise draws ``u``:
+    clean x (1 + noise u), clipped to 0..1023, rounded half to even (as ``np.rint``). (Python
+    floats: a Khepera has 8 sensors, too few for numpy to pay off; the same IEEE operations.)"""
+    return [round(min(max(c * (1.0 + noise * v), 0.0), 1023.0)) for c, v in zip(clean, u)]
 
 
 class IRPipeline:
@@ -87,25 +88,27 @@ class IRPipeline:
             f = fracs[i0:i0 + n]
             i0 += n
             per_ray = sensors.response(p.ir_model, f * p.ir_range, p.ir_range)
-            out.append(counts(lay.combine(per_ray), p.ir_noise, u))
+            out.append(np.array(counts(lay.combine(per_ray).tolist(), p.ir_noise, u)))
         return out
 
     @staticmethod
-    def _sparse(fracs: np.ndarray, p: RobotParams, us: list[np.ndarray]) -> list[np.ndarray]:
+    def _sparse(fracs: np.ndarray, p: RobotParams, us: list[list[float]]) -> list[np.ndarray]:
         """Readings of robots with one ray per sensor (a sensor's reading is its ray's) and
         the same parameters, from the rays that hit something (the others read 0)."""
-        m = len(us)
-        hit = np.flatnonzero(fracs < 1.0)
-        if not len(hit):
-            return [_ZEROS.copy() for _ in range(m)]
-        per_ray = sensors.response(p.ir_model, fracs[hit] * p.ir_range, p.ir_range)
-        u = us[0] if m == 1 else np.concatenate(us)
-        out = np.zeros(m * N_IR, dtype=int)
-        out[hit] = counts(per_ray, p.ir_noise, u[hit])
-        return list(out.reshape(m, N_IR))
+        fl = fracs.tolist()
+        hit = [i for i, f in enumerate(fl) if f < 1.0]
+        if not hit:
+            return [_ZEROS.copy() for _ in us]
+        d = np.array([fl[i] for i in hit]) * p.ir_range
+        clean = sensors.response(p.ir_model, d, p.ir_range).tolist()
+        out = [0] * (len(us) * N_IR)
+        u = [us[i // N_IR][i % N_IR] for i in hit]
+        for i, c in zip(hit, counts(clean, p.ir_noise, u), strict=True):
+            out[i] = c
+        return [np.array(out[i:i + N_IR]) for i in range(0, len(out), N_IR)]
 
     def ambient(self, body: RobotBody, ir: IRSensors) -> np.ndarray:
         """Noisy ambient light readings (int (8,)) of ``body`` under the world's lamps."""
         p = ir.params
         clean = sensors.ambient(body.pose, self._lamps, p.ambient_dark)
-        return counts(clean, p.ir_noise, ir.noise())
+        return np.array(counts(clean.tolist(), p.ir_noise, ir.noise()))
