@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import ClassVar, Protocol
 
 import numpy as np
@@ -154,11 +154,13 @@ class MotionBackend(Protocol):
         when it is due."""
 
     def cast_rays(self, owners: list[tuple[RobotBody, RayLayout]],
-                  rays: Callable[[], tuple[np.ndarray, np.ndarray]]) -> np.ndarray | None:
-        """Hit fractions (n,) of the IR rays of ``owners`` = (body, its ray layout), 1.0 where
-        a ray hits nothing; None if no ray hits anything. ``rays()`` gives the rays' starts
-        and ends (n, 3) [m] in owner order (a backend that can tell that no ray may hit
-        anything need not call it). A ray never sees its own robot."""
+                  rays: Callable[[], tuple[np.ndarray, np.ndarray]]
+                  ) -> Sequence[float] | None:
+        """Hit fractions (n floats, a list or an array) of the IR rays of ``owners`` = (body,
+        its ray layout), 1.0 where a ray hits nothing; None if no ray hits anything.
+        ``rays()`` gives the rays' starts and ends (n, 3) [m] in owner order (a backend that
+        can tell that no ray may hit anything need not call it). A ray never sees its own
+        robot."""
 
     def sync_scene(self) -> None:
         """Put every PyBullet body where its robot is (before the scene is rendered)."""

@@ -50,7 +50,8 @@ def counts(clean, noise: float, u) -> list[int]:
     """Integer readings of the clean readings ``clean`` (floats) with noise draws ``u``:
     clean x (1 + noise u), clipped to 0..1023, rounded half to even (as ``np.rint``). (Python
     floats: a Khepera has 8 sensors, too few for numpy to pay off; the same IEEE operations.)"""
-    return [round(min(max(c * (1.0 + noise * v), 0.0), 1023.0)) for c, v in zip(clean, u)]
+    return [round(min(max(c * (1.0 + noise * v), 0.0), 1023.0))
+            for c, v in zip(clean, u, strict=True)]
 
 
 class IRPipeline:
@@ -76,10 +77,11 @@ class IRPipeline:
         if fracs is None and all(s.blind for s in irs):  # no ray hits anything
             return [_ZEROS.copy() for _ in irs]
         if fracs is None:
-            fracs = np.ones(sum(len(s.layout.starts) for s in irs))
+            fracs = [1.0] * sum(len(s.layout.starts) for s in irs)
         s0 = irs[0]
         if s0.layout.k == 1 and s0.blind and all(s.params is s0.params for s in irs):
             return self._sparse(fracs, s0.params, us)
+        fracs = np.asarray(fracs, dtype=float)
         out = []
         i0 = 0
         for s, u in zip(irs, us, strict=True):
@@ -92,10 +94,10 @@ class IRPipeline:
         return out
 
     @staticmethod
-    def _sparse(fracs: np.ndarray, p: RobotParams, us: list[list[float]]) -> list[np.ndarray]:
+    def _sparse(fracs, p: RobotParams, us: list[list[float]]) -> list[np.ndarray]:
         """Readings of robots with one ray per sensor (a sensor's reading is its ray's) and
         the same parameters, from the rays that hit something (the others read 0)."""
-        fl = fracs.tolist()
+        fl = fracs.tolist() if isinstance(fracs, np.ndarray) else fracs
         hit = [i for i, f in enumerate(fl) if f < 1.0]
         if not hit:
             return [_ZEROS.copy() for _ in us]

@@ -281,8 +281,9 @@ class KinematicBackend:
 
     def _ray_bounds(self, body: KinematicBody, layout: RayLayout):
         """(n, k, q, self_clear, discs) of a robot's rays: n rays, k per sensor, all within
-        q [m] of its centre and those of sensor i within discs[i] = (cx, cy, r) (robot frame;
-        margins included); self_clear: they cannot touch its own shell."""
+        q [m] of its centre and those of sensor i within discs[i] = (cx, cy, r, cx / GRID_CELL,
+        cy / GRID_CELL) (robot frame; margins included); self_clear: they cannot touch its own
+        shell."""
         cached = body._ray_bounds
         if cached is not None and cached[0] is layout:
             return cached[1]
@@ -290,13 +291,14 @@ class KinematicBackend:
         got = self._bounds.get(key)
         if got is None:
             self_clear = layout.outward and layout.min_start > body._shell_r + 1e-6
-            discs = [(cx, cy, r + CULL_MARGIN) for cx, cy, r in layout.sensor_discs]
+            discs = [(cx, cy, r + CULL_MARGIN, cx / GRID_CELL, cy / GRID_CELL)
+                     for cx, cy, r in layout.sensor_discs]
             got = self._bounds[key] = (len(layout.starts), layout.k, layout.reach + CULL_MARGIN,
                                        self_clear, discs)
         body._ray_bounds = (layout, got)
         return got
 
-    def cast_rays(self, owners, rays) -> np.ndarray | None:
+    def cast_rays(self, owners, rays) -> list[float] | None:
         # Rays see RAY_GROUP only: walls, obstacles and the robots' mesh shells. A sensor's
         # rays are cast only if something may be within their reach (a static body by the
         # distance grid, another robot by its centre, its own shell if a ray could touch
@@ -315,7 +317,7 @@ class KinematicBackend:
             else:
                 statics, others = body._near_within(q)
                 if statics or others:
-                    for i in body._sensors_near_something(discs, statics, others):
+                    for i in body._sensors_near_something(discs, q, statics, others):
                         idx.extend(range(i0 + i * k, i0 + i * k + k))
             if len(idx) > before:
                 live.append((body._pose[0], body._pose[1], q))
@@ -335,12 +337,13 @@ class KinematicBackend:
         if len(idx) == i0:
             res = pb.rayTestBatch(frm, to, numThreads=1, collisionFilterMask=RAY_GROUP,
                                   physicsClientId=self._cid)
-            return np.fromiter(map(_FRACTION, res), dtype=float, count=i0)
-        sel = np.array(idx)
-        res = pb.rayTestBatch(frm[sel], to[sel], numThreads=1, collisionFilterMask=RAY_GROUP,
-                              physicsClientId=self._cid)
-        fracs = np.ones(i0)
-        fracs[sel] = np.fromiter(map(_FRACTION, res), dtype=float, count=len(idx))
+            return list(map(_FRACTION, res))
+        frm, to = frm.tolist(), to.tolist()
+        res = pb.rayTestBatch([frm[i] for i in idx], [to[i] for i in idx], numThreads=1,
+                              collisionFilterMask=RAY_GROUP, physicsClientId=self._cid)
+        fracs = [1.0] * i0
+        for i, hit in zip(idx, res, strict=True):
+            fracs[i] = hit[2]
         return fracs
 
 
@@ -449,32 +452,44 @@ class KinematicBody:
                   if math.hypot(o._pose[0] - x, o._pose[1] - y) <= q + o._shell_r]
         return self._field.clearance(x, y) <= q, others
 
-    def _sensors_near_something(self, discs, statics: bool, others: list) -> list[int]:
-        """The sensors whose disc (robot frame, ``KinematicBackend._ray_bounds``) may meet a
-        static body (only looked for if ``statics``) or the shell of one of ``others``. (A
-        sensor left out casts no ray: its rays, all within reach of the centre, could only
-        hit what is within reach + margin of the centre, which ``_near_within`` rules out.)"""
+    def _sensors_near_something(self, discs, q: float, statics: bool,
+                                others: list) -> list[int]:
+        """The sensors whose disc (robot frame, ``KinematicBackend._ray_bounds``, all within
+        ``q`` [m] of the centre) may meet a static body (only looked for if ``statics``) or
+        the shell of one of ``others``. (A sensor left out casts no ray: its rays, all within
+        reach of the centre, could only hit what is within reach + margin of the centre,
+        which ``_near_within`` rules out.)"""
         x, y, th = self._pose
         c, s = math.cos(th), math.sin(th)
         field = self._field
-        nx = 0
+        seen = []
         if statics and field._grid is not None:
             gx0, gy0, nx, ny = field._grid
-            clear = field._clear
-        seen = []
-        for i, (cx, cy, r) in enumerate(discs):
-            wx, wy = x + c * cx - s * cy, y + s * cx + c * cy
-            if nx:  # (field.clearance, inlined)
-                fx, fy = (wx - gx0) / GRID_CELL, (wy - gy0) / GRID_CELL
-                bound = (clear[int(fx) * ny + int(fy)] if 0.0 <= fx < nx and 0.0 <= fy < ny
-                         else GRID_PAD - 1e-7)
-                if bound <= r:
-                    seen.append(i)
+            # field.clearance of each disc's centre, in grid cells: the centre's cell plus the
+            # disc's offset turned by theta (rounding may pick a neighbouring cell for a point
+            # on a cell's border: the bounds' slack covers it); a robot this far inside the
+            # grid has every disc in it
+            gx, gy = (x - gx0) / GRID_CELL, (y - gy0) / GRID_CELL
+            m = q / GRID_CELL + 1.0
+            if m <= gx < nx - m and m <= gy < ny - m:
+                clear = field._clear
+                for i, (_, _, r, dx, dy) in enumerate(discs):
+                    if clear[int(gx + c * dx - s * dy) * ny + int(gy + s * dx + c * dy)] <= r:
+                        seen.append(i)
+            else:
+                for i, (cx, cy, r, _, _) in enumerate(discs):
+                    if field.clearance(x + c * cx - s * cy, y + s * cx + c * cy) <= r:
+                        seen.append(i)
+        if others:
+            for i, (cx, cy, r, _, _) in enumerate(discs):
+                if i in seen:
                     continue
-            for o in others:
-                if math.hypot(o._pose[0] - wx, o._pose[1] - wy) <= r + o._shell_r:
-                    seen.append(i)
-                    break
+                wx, wy = x + c * cx - s * cy, y + s * cx + c * cy
+                for o in others:
+                    if math.hypot(o._pose[0] - wx, o._pose[1] - wy) <= r + o._shell_r:
+                        seen.append(i)
+                        break
+            seen.sort()
         return seen
 
     def _clearance(self, pose, threshold: float) -> float:
