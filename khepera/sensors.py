@@ -45,6 +45,8 @@ AMBIENT_R_MIN = 0.01  # m
 
 def linear_response(d, ir_range: float = 0.05) -> np.ndarray:
     """Webots lookup table: 1023 at 0 m, 0 at ``ir_range`` [m], linear in between."""
+    if type(d) is float:  # one distance: the same operations on a Python float, bit for bit
+        return max(1023.0 * (1.0 - max(d, 0.0) / ir_range), 0.0)
     d = np.asarray(d, dtype=float)
     out = 1023.0 * (1.0 - np.maximum(d, 0.0) / ir_range)
     return np.maximum(out, 0.0)  # d >= ir_range gives <= 0, clipped to 0
@@ -73,13 +75,15 @@ RESPONSES = {
 }
 
 
-def response(model: str, d, ir_range: float) -> np.ndarray:
-    """IR reading (float, 0..1023) at distance ``d`` [m] from the body surface."""
+def response(model: str, d, ir_range: float) -> np.ndarray | float:
+    """IR reading (float, 0..1023) at distance ``d`` [m] from the body surface (an array of
+    readings for an array of distances, a float for a float)."""
     try:
         fn = RESPONSES[model]
     except KeyError:
         raise ValueError(f"unknown IR model {model!r} (known: {', '.join(RESPONSES)})") from None
-    return fn(d, ir_range)
+    out = fn(d, ir_range)
+    return float(out) if type(d) is float else out
 
 
 class RayLayout:
@@ -140,8 +144,8 @@ class RayLayout:
         K[0, :, 1], K[1, :, 1], K[3, :, 1] = sy, sx, 1.0  # from y = s sx + c sy + y
         K[0, :, 3], K[1, :, 3], K[2, :, 3] = ex, -ey, 1.0
         K[0, :, 4], K[1, :, 4], K[3, :, 4] = ey, ex, 1.0
+        K[4, :, 2] = K[4, :, 5] = IR_HEIGHT  # z = 1 x IR_HEIGHT + 0 (exactly IR_HEIGHT)
         self._K = K.reshape(5, n * 6)
-        self._height_cols = (2, 5)
 
     def world_rays(self, pose, height: float = IR_HEIGHT) -> tuple[np.ndarray, np.ndarray]:
         """Ray start and end points (8k, 3) in the world for a robot at ``pose`` (x, y, theta)."""
@@ -151,8 +155,8 @@ class RayLayout:
         """Ray starts and ends (m 8k, 3) of m robots with this layout at ``poses`` (m, 3)."""
         basis = np.array([(math.cos(th), math.sin(th), x, y, 1.0) for x, y, th in poses])
         out = (basis @ self._K).reshape(-1, 6)
-        out[:, 2] = height
-        out[:, 5] = height
+        if height != IR_HEIGHT:
+            out[:, 2] = out[:, 5] = height
         return out[:, :3], out[:, 3:]
 
     def combine(self, per_ray: np.ndarray) -> np.ndarray:

@@ -101,8 +101,8 @@ class IRPipeline:
         hit = [i for i, f in enumerate(fl) if f < 1.0]
         if not hit:
             return [_ZEROS.copy() for _ in us]
-        d = np.array([fl[i] for i in hit]) * p.ir_range
-        clean = sensors.response(p.ir_model, d, p.ir_range).tolist()
+        model, reach = p.ir_model, p.ir_range
+        clean = [sensors.response(model, fl[i] * reach, reach) for i in hit]  # (a few)
         out = [0] * (len(us) * N_IR)
         u = [us[i // N_IR][i % N_IR] for i in hit]
         for i, c in zip(hit, counts(clean, p.ir_noise, u), strict=True):
