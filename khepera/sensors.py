@@ -119,6 +119,7 @@ class RayLayout:
         self.dirs = np.array(dirs)
         w = np.cos(offsets)
         self.weights = np.tile(w / w.sum(), (N_IR, 1))
+        self._ray_weights = self.weights.ravel().tolist()
         self.range = float(params.ir_range)
         # bounds for ray culling: every ray point lies within ``reach`` of the robot's centre,
         # every ray starts ``min_start`` from it and leads away from it (if ``outward``)
@@ -165,6 +166,17 @@ class RayLayout:
         per_ray = np.asarray(per_ray)
         shape = per_ray.shape[:-1] + (N_IR, self.k)
         return (per_ray.reshape(shape) * self.weights).sum(axis=-1)
+
+    def combine_sparse(self, rays: list[int], values: list[float]) -> list[float]:
+        """``combine`` of one robot's per-ray responses that are ``values`` at the (ascending)
+        ray indices ``rays`` and 0 elsewhere, on Python floats: the weighted terms of each
+        sensor summed in ray order, the zero terms left out (exact: numpy sums fewer than 8
+        terms in order, so this is bit for bit ``combine`` for k < 8)."""
+        out = [0.0] * N_IR
+        k, w = self.k, self._ray_weights
+        for j, v in zip(rays, values, strict=True):
+            out[j // k] += w[j] * v
+        return out
 
 
 def ambient(pose, lamps: np.ndarray, dark: float, height: float = IR_HEIGHT) -> np.ndarray:

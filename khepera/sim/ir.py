@@ -35,6 +35,29 @@ class IRSensors:
         miss = sensors.response(params.ir_model, np.full(len(self.layout.starts),
                                                          params.ir_range), params.ir_range)
         self.blind = not self.layout.combine(miss).any()
+        # only the rays that hit something count (see ``reading``)
+        self._sparse = self.blind and self.layout.k < 8
+
+    def reading(self, fracs: list[float], u: list[float]) -> np.ndarray:
+        """Integer readings (8,) from the hit fractions of this robot's rays (1.0: no hit)
+        and its 8 noise draws ``u`` (steps 3-5 of the module docstring)."""
+        p, lay = self.params, self.layout
+        if self._sparse:  # a sensor whose rays all miss reads 0: only the hits are evaluated
+            hit = [j for j, f in enumerate(fracs) if f < 1.0]
+            if not hit:
+                return _ZEROS.copy()
+            model, reach = p.ir_model, p.ir_range
+            clean = [sensors.response(model, fracs[j] * reach, reach) for j in hit]
+            if lay.k > 1:  # (one ray per sensor: a sensor's reading is its ray's)
+                sums = lay.combine_sparse(hit, clean)
+                hit = [i for i, c in enumerate(sums) if c != 0.0]  # (0 reads 0 with any noise)
+                clean = [sums[i] for i in hit]
+            out = [0] * N_IR
+            for i, c in zip(hit, counts(clean, p.ir_noise, [u[i] for i in hit]), strict=True):
+                out[i] = c
+            return np.array(out)
+        per_ray = sensors.response(p.ir_model, np.array(fracs) * p.ir_range, p.ir_range)
+        return np.array(counts(lay.combine(per_ray).tolist(), p.ir_noise, u))
 
     def noise(self) -> list[float]:
         """The next 8 draws u ~ U[-1, 1] of the IR stream (taken ``NOISE_BLOCK`` x 8 at a
@@ -78,36 +101,15 @@ class IRPipeline:
             return [_ZEROS.copy() for _ in irs]
         if fracs is None:
             fracs = [1.0] * sum(len(s.layout.starts) for s in irs)
-        s0 = irs[0]
-        if s0.layout.k == 1 and s0.blind and all(s.params is s0.params for s in irs):
-            return self._sparse(fracs, s0.params, us)
-        fracs = np.asarray(fracs, dtype=float)
+        elif isinstance(fracs, np.ndarray):
+            fracs = fracs.tolist()
         out = []
         i0 = 0
         for s, u in zip(irs, us, strict=True):
-            p, lay = s.params, s.layout
-            n = len(lay.starts)
-            f = fracs[i0:i0 + n]
+            n = len(s.layout.starts)
+            out.append(s.reading(fracs[i0:i0 + n], u))
             i0 += n
-            per_ray = sensors.response(p.ir_model, f * p.ir_range, p.ir_range)
-            out.append(np.array(counts(lay.combine(per_ray).tolist(), p.ir_noise, u)))
         return out
-
-    @staticmethod
-    def _sparse(fracs, p: RobotParams, us: list[list[float]]) -> list[np.ndarray]:
-        """Readings of robots with one ray per sensor (a sensor's reading is its ray's) and
-        the same parameters, from the rays that hit something (the others read 0)."""
-        fl = fracs.tolist() if isinstance(fracs, np.ndarray) else fracs
-        hit = [i for i, f in enumerate(fl) if f < 1.0]
-        if not hit:
-            return [_ZEROS.copy() for _ in us]
-        model, reach = p.ir_model, p.ir_range
-        clean = [sensors.response(model, fl[i] * reach, reach) for i in hit]  # (a few)
-        out = [0] * (len(us) * N_IR)
-        u = [us[i // N_IR][i % N_IR] for i in hit]
-        for i, c in zip(hit, counts(clean, p.ir_noise, u), strict=True):
-            out[i] = c
-        return [np.array(out[i:i + N_IR]) for i in range(0, len(out), N_IR)]
 
     def ambient(self, body: RobotBody, ir: IRSensors) -> np.ndarray:
         """Noisy ambient light readings (int (8,)) of ``body`` under the world's lamps."""
