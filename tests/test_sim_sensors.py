@@ -45,6 +45,28 @@ def test_response_models_by_hand():
         sensors.response("cubic", 0.01, 0.05)
 
 
+@pytest.mark.parametrize("model", sorted(sensors.RESPONSES))
+def test_response_of_one_float_is_the_arrays(model):
+    # the sparse IR path evaluates hits one by one: bit for bit the array path
+    d = np.concatenate([np.random.default_rng(0).uniform(-0.01, 0.12, 5000),
+                        [0.0, -0.0, 0.05, 0.1, 1e-300]])
+    want = sensors.response(model, d, 0.05)
+    got = [sensors.response(model, float(x), 0.05) for x in d.tolist()]
+    assert all(type(g) is float for g in got)
+    assert np.array(got).tobytes() == want.tobytes()
+
+
+@pytest.mark.parametrize("rays", [1, 2, 3, 5, 7])
+def test_combine_sparse_is_combine(rays):
+    lay = sensors.RayLayout(RobotParams(ir_rays=rays))
+    rng = np.random.default_rng(rays)
+    for _ in range(300):
+        per_ray = rng.uniform(0, 1023, 8 * rays) * (rng.random(8 * rays) < 0.5)
+        hit = np.flatnonzero(per_ray).tolist()
+        got = lay.combine_sparse(hit, per_ray[hit].tolist())
+        assert np.array(got).tobytes() == lay.combine(per_ray).tobytes()
+
+
 @pytest.mark.parametrize("model,ir_range", [("linear", 0.05), ("exponential", 0.15),
                                             ("calibrated", 0.12)])
 def test_ir_against_distance_to_wall_single_ray(model, ir_range, wall_world):
