@@ -315,10 +315,8 @@ class KinematicBackend:
             if not self_clear:
                 idx.extend(range(i0, i0 + n))
             else:
-                statics, others = body._near_within(q)
-                if statics or others:
-                    for i in body._sensors_near_something(discs, q, statics, others):
-                        idx.extend(range(i0 + i * k, i0 + i * k + k))
+                for i in body._sensors_in_reach(q, discs):
+                    idx.extend(range(i0 + i * k, i0 + i * k + k))
             if len(idx) > before:
                 live.append((body._pose[0], body._pose[1], q))
             i0 += n
@@ -444,43 +442,39 @@ class KinematicBody:
         if self._shell_at != self._pose:
             self._sync_shell()
 
-    def _near_within(self, q: float) -> tuple[bool, list[KinematicBody]]:
-        """(may a static body be within ``q`` [m] of the centre, the other robots whose shell
-        may be)."""
-        x, y = self._pose[0], self._pose[1]
+    def _sensors_in_reach(self, q: float, discs) -> list[int]:
+        """The sensors whose disc (robot frame, ``KinematicBackend._ray_bounds``, all within
+        ``q`` [m] of the centre) may meet a static body (by the distance grid) or the shell of
+        another robot (by its centre). A sensor left out casts no ray: its rays could only hit
+        what its disc meets."""
+        x, y, th = self._pose
         others = [o for o in self._others
                   if math.hypot(o._pose[0] - x, o._pose[1] - y) <= q + o._shell_r]
-        return self._field.clearance(x, y) <= q, others
-
-    def _sensors_near_something(self, discs, q: float, statics: bool,
-                                others: list) -> list[int]:
-        """The sensors whose disc (robot frame, ``KinematicBackend._ray_bounds``, all within
-        ``q`` [m] of the centre) may meet a static body (only looked for if ``statics``) or
-        the shell of one of ``others``. (A sensor left out casts no ray: its rays, all within
-        reach of the centre, could only hit what is within reach + margin of the centre,
-        which ``_near_within`` rules out.)"""
-        x, y, th = self._pose
-        c, s = math.cos(th), math.sin(th)
         field = self._field
         seen = []
-        if statics and field._grid is not None:
+        c = s = None  # cos and sin of theta, once needed
+        if field._grid is not None:
             gx0, gy0, nx, ny = field._grid
-            # field.clearance of each disc's centre, in grid cells: the centre's cell plus the
-            # disc's offset turned by theta (rounding may pick a neighbouring cell for a point
-            # on a cell's border: the bounds' slack covers it); a robot this far inside the
-            # grid has every disc in it
+            # field.clearance, in grid cells: of the centre, then of each disc's centre (the
+            # centre's cell plus the disc's offset turned by theta; rounding may pick a
+            # neighbouring cell for a point on a cell's border, which the bounds' slack covers)
             gx, gy = (x - gx0) / GRID_CELL, (y - gy0) / GRID_CELL
             m = q / GRID_CELL + 1.0
-            if m <= gx < nx - m and m <= gy < ny - m:
+            if m <= gx < nx - m and m <= gy < ny - m:  # (every disc is inside the grid)
                 clear = field._clear
-                for i, (_, _, r, dx, dy) in enumerate(discs):
-                    if clear[int(gx + c * dx - s * dy) * ny + int(gy + s * dx + c * dy)] <= r:
-                        seen.append(i)
-            else:
+                if clear[int(gx) * ny + int(gy)] <= q:
+                    c, s = math.cos(th), math.sin(th)
+                    for i, (_, _, r, dx, dy) in enumerate(discs):
+                        if clear[int(gx + c * dx - s * dy) * ny + int(gy + s * dx + c * dy)] <= r:
+                            seen.append(i)
+            elif field.clearance(x, y) <= q:
+                c, s = math.cos(th), math.sin(th)
                 for i, (cx, cy, r, _, _) in enumerate(discs):
                     if field.clearance(x + c * cx - s * cy, y + s * cx + c * cy) <= r:
                         seen.append(i)
         if others:
+            if c is None:
+                c, s = math.cos(th), math.sin(th)
             for i, (cx, cy, r, _, _) in enumerate(discs):
                 if i in seen:
                     continue
