@@ -41,7 +41,7 @@ def avoidance(proximity, weights: np.ndarray = DEFAULT_WEIGHTS, gain: float = 1.
     p = np.asarray(proximity, dtype=float)
     if p.shape != (N_IR,):
         raise ValueError(f"avoidance: expected {N_IR} proximity readings, got shape {p.shape}")
-    if p.max() <= threshold:  # free space: every activation is 0, the sum +0.0 (NaN: no)
-        return np.zeros(2)
+    if all(v <= threshold for v in p.tolist()):  # free space: every activation is 0, the
+        return np.zeros(2)  # sum +0.0 (a NaN reading is not free space)
     act = np.minimum(np.maximum((p - threshold) / (1023.0 - threshold), 0.0), 1.0)
     return gain * (act @ weights)

@@ -50,6 +50,8 @@ class Mover:
         self._last_xy = body.pose[:2]
         self._escape_until = -1.0
         self._escape_cmd = (0, 0)
+        lim = body.params.speed_limit
+        self._cruise = round_speed(self.speed, -lim, lim)  # eq. 17, the free-space command
 
     @property
     def pose(self) -> tuple[float, float, float]:
@@ -77,10 +79,10 @@ class Mover:
             self._stuck = 0.0
             motors.command(*self._escape_cmd)
             return
-        lim = body.params.speed_limit
         if max(proximity.tolist()) <= DEFAULT_THRESHOLD:  # free space: no avoidance (+-0.0)
-            left = right = round_speed(self.speed, -lim, lim)  # eq. 17
+            left = right = self._cruise
         else:
+            lim = body.params.speed_limit
             rec = avoidance(proximity)
             left = round_speed(self.speed + float(rec[0]), -lim, lim)  # eq. 17
             right = round_speed(self.speed + float(rec[1]), -lim, lim)
