@@ -3,7 +3,9 @@
 1. rays: each robot's ray layout (``khepera.sensors.RayLayout``) placed at its pose;
 2. ray cast: the motion backend's ``cast_rays`` (hit fractions, 1.0 = no hit);
 3. response: ``khepera.sensors.response`` of the distance from the body surface;
-4. cone: ``RayLayout.combine``, the cos-weighted mean of a sensor's rays;
+4. cone: ``RayLayout.combine``, the cos-weighted mean of a sensor's rays (for the shipped
+   models, whose rays read 0 when they miss, only the rays that hit are evaluated, on Python
+   floats: ``RayLayout.combine_sparse``, bit for bit the same);
 5. noise and rounding (``counts``): x (1 + ir_noise u), u ~ U[-1, 1] from the robot's IR stream,
    clipped to 0..1023 and rounded to an integer, as the Khepera reports it.
 
