@@ -41,7 +41,15 @@ def avoidance(proximity, weights: np.ndarray = DEFAULT_WEIGHTS, gain: float = 1.
     p = np.asarray(proximity, dtype=float)
     if p.shape != (N_IR,):
         raise ValueError(f"avoidance: expected {N_IR} proximity readings, got shape {p.shape}")
-    if all(v <= threshold for v in p.tolist()):  # free space: every activation is 0, the
-        return np.zeros(2)  # sum +0.0 (a NaN reading is not free space)
-    act = np.minimum(np.maximum((p - threshold) / (1023.0 - threshold), 0.0), 1.0)
+    values = p.tolist()  # (8 readings: Python floats are cheaper here than numpy's calls)
+    lit = [i for i, v in enumerate(values) if not v <= threshold]  # (a NaN reading is lit)
+    if not lit:  # free space: every activation is 0, the sum +0.0
+        return np.zeros(2)
+    scale = 1023.0 - threshold
+    if scale > 0.0:  # the readings at or below the threshold activate nothing (+0.0)
+        act = [0.0] * N_IR
+        for i in lit:
+            act[i] = min(max((values[i] - threshold) / scale, 0.0), 1.0)
+        return gain * (np.array(act) @ weights)
+    act = np.minimum(np.maximum((p - threshold) / scale, 0.0), 1.0)
     return gain * (act @ weights)
