@@ -337,8 +337,12 @@ class KinematicBackend:
                                   physicsClientId=self._cid)
             return list(map(_FRACTION, res))
         frm, to = frm.tolist(), to.tolist()
-        res = pb.rayTestBatch([frm[i] for i in idx], [to[i] for i in idx], numThreads=1,
-                              collisionFilterMask=RAY_GROUP, physicsClientId=self._cid)
+        frm_cast, to_cast = [], []
+        for i in idx:
+            frm_cast.append(frm[i])
+            to_cast.append(to[i])
+        res = pb.rayTestBatch(frm_cast, to_cast, numThreads=1, collisionFilterMask=RAY_GROUP,
+                              physicsClientId=self._cid)
         fracs = [1.0] * i0
         for i, hit in zip(idx, res, strict=True):
             fracs[i] = hit[2]
@@ -448,8 +452,10 @@ class KinematicBody:
         another robot (by its centre). A sensor left out casts no ray: its rays could only hit
         what its disc meets."""
         x, y, th = self._pose
-        others = [o for o in self._others
-                  if math.hypot(o._pose[0] - x, o._pose[1] - y) <= q + o._shell_r]
+        others = []  # (a loop: a comprehension is one more function call)
+        for o in self._others:
+            if math.hypot(o._pose[0] - x, o._pose[1] - y) <= q + o._shell_r:
+                others.append(o)
         field = self._field
         seen = []
         c = s = None  # cos and sin of theta, once needed
