@@ -96,9 +96,13 @@ class IRPipeline:
             rays = [s.layout.world_rays(b.pose) for b, s in zip(bodies, irs, strict=True)]
             return np.concatenate([r[0] for r in rays]), np.concatenate([r[1] for r in rays])
 
-        owners = [(b, s.layout) for b, s in zip(bodies, irs, strict=True)]
+        owners = []  # (loops, not comprehensions: a 3.11 comprehension is a function call)
+        for b, s in zip(bodies, irs, strict=True):
+            owners.append((b, s.layout))
         fracs = self._backend.cast_rays(owners, rays)
-        us = [s.noise() for s in irs]  # (drawn for every reading: the streams move on alike)
+        us = []  # (drawn for every reading: the streams move on alike)
+        for s in irs:
+            us.append(s.noise())
         if fracs is None and all(s.blind for s in irs):  # no ray hits anything
             return [_ZEROS.copy() for _ in irs]
         if fracs is None:
