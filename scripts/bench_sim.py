@@ -35,8 +35,10 @@ CASES = {
 }
 
 
-def run_case(world: str, physics: str, steps: int, step_s: float, params, seed: int) -> dict:
-    """Run ``steps`` control steps; return wall time and rates."""
+def run_case(world: str, physics: str, steps: int, step_s: float, params, seed: int,
+             on_step=None) -> dict:
+    """Run ``steps`` control steps; return wall time and rates. ``on_step(sim, prox)``, if
+    given, is called after every step (``scripts/fingerprint.py`` hashes what it sees)."""
     rng = np.random.default_rng(seed)
     cmds = rng.integers(-20, 21, size=(steps, 2))
     with Simulation(world, physics, params=params, seed=seed) as sim:
@@ -51,6 +53,8 @@ def run_case(world: str, physics: str, steps: int, step_s: float, params, seed: 
             robot.set_speeds(min(max(round(c[0]), -lim), lim), min(max(round(c[1]), -lim), lim))
             robot.advance(step_s)
             prox = robot.read_proximity()
+            if on_step is not None:
+                on_step(sim, prox)
             stuck = stuck + 1 if robot.blocked else 0
             if stuck >= 5:
                 robot.place(*sim.free_point(rng, 0.06), rng.uniform(-np.pi, np.pi))

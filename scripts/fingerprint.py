@@ -10,8 +10,10 @@ Runs every case of reproduce.py at a small size (one run, 1200 learning steps, e
 every 600, seed 0), two cases on the dynamic backend, and babble.py + train_batch.py (its
 defaults, and the thesis' 5.5 settings); hashes the numbers each writes (results.json's curves
 and counters apart from its recorded parameters, every array of the model, trajectory and
-lattice files; the dataset's and the batch model's arrays). Bit for bit: a hash differs when
-any float differs in its last bit.
+lattice files; the dataset's and the batch model's arrays). The ``sim-*`` names drive the
+kinematic simulator alone (``bench_sim.py``'s babbling loop) through worlds and robot
+parameters the cases do not use, and hash every pose, reading and encoder count. Bit for bit:
+a hash differs when any float differs in its last bit.
 """
 
 from __future__ import annotations
@@ -78,6 +80,102 @@ def _strip(obj):
     return obj
 
 
+# name -> (world: a shipped name or TOML text, robot overrides, control steps): the kinematic
+# simulator's paths the cases do not take (dense and wide IR layouts, other IR models, tick
+# noise, lamps, a box at an angle, 3 movers, a robot far from every static body, a world too
+# full for per-cell candidate lists)
+_BIG = """mover_period = 0.256
+[bounds]
+size = [1.6, 1.2]
+center = [0.2, -0.1]
+wall_height = 0.06
+wall_thickness = 0.02
+[robot]
+start = [0.0, 0.0, 30.0]
+[[obstacles]]
+kind = "box"
+position = [0.3, 0.2]
+size = [0.2, 0.05, 0.06]
+yaw = 25.0
+[[obstacles]]
+kind = "cylinder"
+position = [-0.3, -0.3]
+radius = 0.05
+height = 0.08
+[[obstacles]]
+kind = "sphere"
+position = [0.6, -0.4]
+radius = 0.03
+[[movers]]
+start = [0.5, 0.3, 180.0]
+speed = 6
+[[movers]]
+start = [-0.3, 0.3, 0.0]
+speed = 4
+[[movers]]
+start = [0.7, -0.6, 90.0]
+speed = 5
+[[lamps]]
+position = [0.0, 0.0, 0.3]
+intensity = 300.0
+"""
+_SPARSE = """mover_period = 0.2
+[robot]
+start = [0.0, 0.0, 0.0]
+[[obstacles]]
+kind = "cylinder"
+position = [0.15, 0.0]
+radius = 0.03
+height = 0.08
+[[movers]]
+start = [0.0, 0.2, -90.0]
+speed = 5
+"""
+_MANY = ("[bounds]\nsize = [1.2, 1.2]\ncenter = [0.0, 0.0]\nwall_height = 0.06\n"
+         "wall_thickness = 0.02\n[robot]\nstart = [0.0, 0.0, 0.0]\n"
+         "[[movers]]\nstart = [0.1, -0.1, 45.0]\nspeed = 5\n"
+         + "".join(f'[[obstacles]]\nkind = "cylinder"\nposition = [{0.1 * (i % 11) - 0.5:.2f}, '
+                   f'{0.1 * (i // 11) - 0.5:.2f}]\nradius = 0.012\nheight = 0.08\n'
+                   for i in range(121) if i not in (48, 49, 50, 59, 60, 61, 70, 71, 72)))
+SIM: dict[str, tuple[str, list[str], int]] = {
+    "sim-arena": ("arena", [], 1500),
+    "sim-arena-tick-exp3": ("arena", ["motor_noise_period=tick", "ir_model=exponential",
+                                      "ir_rays=3"], 1500),
+    "sim-arena-9rays-wide": ("arena", ["ir_rays=9", "ir_range=0.3"], 800),
+    "sim-big-calibrated": (_BIG, ["ir_model=calibrated"], 1500),
+    "sim-sparse": (_SPARSE, [], 1500),
+    "sim-many-1ray": (_MANY, ["ir_rays=1"], 1500),
+}
+
+
+def fingerprint_sim(name: str, tmp: Path) -> dict[str, str]:
+    """Hash of the kinematic simulator's outputs over ``bench_sim.py``'s babbling loop."""
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from bench_sim import run_case
+
+    from khepera.params import parse_overrides
+
+    world, overrides, steps = SIM[name]
+    if "\n" in world:
+        path = tmp / f"{name}.toml"
+        path.write_text(world)
+        world = str(path)
+    h = hashlib.sha256()
+
+    def on_step(sim, prox) -> None:
+        robot, learner = sim.robot, sim._learner
+        h.update(np.asarray(prox, dtype=np.int64).tobytes())
+        h.update(np.array([*learner.pose, *learner.encoders(), robot.blocked]).tobytes())
+        for m in sim.movers:
+            h.update(np.array(m.pose).tobytes())
+        if sim._backend.time % 50 < 1.0:  # (now and then: ambient light and contact)
+            h.update(np.asarray(robot.read_ambient(), dtype=np.int64).tobytes())
+            h.update(bytes([learner.in_contact()]))
+
+    run_case(world, "kinematic", steps, 1.024, parse_overrides(overrides), 0, on_step)
+    return {"simulation": h.hexdigest()[:16]}
+
+
 def _run(cmd: list[str]) -> None:
     r = subprocess.run([sys.executable, *cmd], cwd=ROOT, capture_output=True, text=True)
     if r.returncode != 0:
@@ -124,7 +222,7 @@ BABBLE = {"babble": (), "babble-5.5": ("--preset", "5.5")}
 
 def fingerprints(only: list[str] | None = None,
                  engine: str = "process") -> dict[str, dict[str, str]]:
-    names = list(RUNS) + list(BABBLE)
+    names = list(RUNS) + list(BABBLE) + list(SIM)
     if only:
         unknown = set(only) - set(names)
         if unknown:
@@ -135,6 +233,7 @@ def fingerprints(only: list[str] | None = None,
         tmp = Path(d)
         for n in names:
             result[n] = (fingerprint_babble(tmp, BABBLE[n]) if n in BABBLE
+                         else fingerprint_sim(n, tmp) if n in SIM
                          else fingerprint_case(n, tmp, engine))
             print(f"{n:<18} {result[n]}", flush=True)
     return result
