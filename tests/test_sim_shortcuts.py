@@ -100,6 +100,34 @@ def test_culled_rays_match_a_full_cast(monkeypatch, rays):
     assert seen["culled"] > 50 and seen["cast"] > 50
 
 
+@pytest.mark.parametrize("rays", [1, 5])
+def test_culling_by_tabulated_headings_keeps_every_disc_that_meets_a_static_body(rays):
+    # ray culling looks a sensor disc up at the nearest of HEADINGS headings, with its radius
+    # grown to cover the rest: it keeps every sensor whose disc and reach (which hold all its
+    # rays) both meet the outline of one static body
+    from khepera.params import RobotParams
+
+    with Simulation("arena", "kinematic", params=RobotParams(ir_rays=rays), seed=0) as sim:
+        body, be = sim._learner, sim._backend
+        field = body._field
+        _, _, q, _, discs, turned = be._ray_bounds(body, sim._learner_ir.layout)
+        rng = np.random.default_rng(rays)
+        near = 0
+        for _ in range(20000):
+            x, y = rng.uniform(-0.47, 0.47, 2)
+            th = rng.uniform(-50.0, 50.0)  # (headings are not wrapped)
+            body._pose = (x, y, th)
+            kept = body._sensors_in_reach(q, discs, turned)
+            c, s = math.cos(th), math.sin(th)
+            for i, (cx, cy, r) in enumerate(discs):
+                wx, wy = x + c * cx - s * cy, y + s * cx + c * cy
+                meets = any(not field.farther(b, wx, wy, r) and not field.farther(b, x, y, q)
+                            for b in field.ids)
+                near += meets
+                assert i in kept or not meets
+        assert near > 1000
+
+
 def test_lazy_bodies_are_in_place_when_asked():
     with Simulation("arena", "kinematic", seed=5) as sim:
         _babble(sim, 40, 5)

@@ -55,6 +55,7 @@ GRID_CELL = 0.005  # m, cell of the grid of distance bounds to the static bodies
 GRID_PAD = 0.25  # m the grid extends beyond the static bodies
 CANDIDATE_RANGE = 0.15  # m, reach of the per-cell lists of nearby static bodies
 CLOSEST_SAFETY = 1e-4  # m: a static body this much beyond a query's distance is not queried
+HEADINGS = 1024  # headings at which the sensor discs' offsets are tabulated (ray culling)
 
 _FRACTION = operator.itemgetter(2)
 
@@ -280,10 +281,12 @@ class KinematicBackend:
             b._sync()
 
     def _ray_bounds(self, body: KinematicBody, layout: RayLayout):
-        """(n, k, q, self_clear, discs) of a robot's rays: n rays, k per sensor, all within
-        q [m] of its centre and those of sensor i within discs[i] = (cx, cy, r, cx / GRID_CELL,
-        cy / GRID_CELL) (robot frame; margins included); self_clear: they cannot touch its own
-        shell."""
+        """(n, k, q, self_clear, discs, turned) of a robot's rays: n rays, k per sensor, all
+        within q [m] of its centre and those of sensor i within discs[i] = (cx, cy, r) (robot
+        frame; margins included); self_clear: they cannot touch its own shell. turned[h][i] =
+        (ox, oy, r'): disc i's centre turned by heading 2 pi h / HEADINGS, in grid cells, and
+        its radius grown by |(cx, cy)| pi / HEADINGS [m], so that it holds the disc at every
+        heading within half a step of that one (a chord is shorter than its arc)."""
         cached = body._ray_bounds
         if cached is not None and cached[0] is layout:
             return cached[1]
@@ -291,10 +294,17 @@ class KinematicBackend:
         got = self._bounds.get(key)
         if got is None:
             self_clear = layout.outward and layout.min_start > body._shell_r + 1e-6
-            discs = [(cx, cy, r + CULL_MARGIN, cx / GRID_CELL, cy / GRID_CELL)
-                     for cx, cy, r in layout.sensor_discs]
+            discs = [(cx, cy, r + CULL_MARGIN) for cx, cy, r in layout.sensor_discs]
+            o = np.array([d[:2] for d in discs])
+            th = np.arange(HEADINGS) * (2 * math.pi / HEADINGS)
+            c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+            ox = (c * o[:, 0] - s * o[:, 1]) / GRID_CELL
+            oy = (s * o[:, 0] + c * o[:, 1]) / GRID_CELL
+            grown = [r + math.hypot(cx, cy) * math.pi / HEADINGS + 1e-9 for cx, cy, r in discs]
+            turned = [list(zip(a, b, grown, strict=True))
+                      for a, b in zip(ox.tolist(), oy.tolist(), strict=True)]
             got = self._bounds[key] = (len(layout.starts), layout.k, layout.reach + CULL_MARGIN,
-                                       self_clear, discs)
+                                       self_clear, discs, turned)
         body._ray_bounds = (layout, got)
         return got
 
@@ -310,12 +320,12 @@ class KinematicBackend:
         idx: list[int] = []  # the rays to cast
         i0 = 0
         for body, layout in owners:
-            n, k, q, self_clear, discs = self._ray_bounds(body, layout)
+            n, k, q, self_clear, discs, turned = self._ray_bounds(body, layout)
             before = len(idx)
             if not self_clear:
                 idx.extend(range(i0, i0 + n))
             else:
-                for i in body._sensors_in_reach(q, discs):
+                for i in body._sensors_in_reach(q, discs, turned):
                     idx.extend(range(i0 + i * k, i0 + i * k + k))
             if len(idx) > before:
                 live.append((body._pose[0], body._pose[1], q))
@@ -446,11 +456,11 @@ class KinematicBody:
         if self._shell_at != self._pose:
             self._sync_shell()
 
-    def _sensors_in_reach(self, q: float, discs) -> list[int]:
+    def _sensors_in_reach(self, q: float, discs, turned) -> list[int]:
         """The sensors whose disc (robot frame, ``KinematicBackend._ray_bounds``, all within
-        ``q`` [m] of the centre) may meet a static body (by the distance grid) or the shell of
-        another robot (by its centre). A sensor left out casts no ray: its rays could only hit
-        what its disc meets."""
+        ``q`` [m] of the centre) may meet a static body (by the distance grid, with the discs
+        tabulated by heading in ``turned``) or the shell of another robot (by its centre). A
+        sensor left out casts no ray: its rays could only hit what its disc meets."""
         x, y, th = self._pose
         others = []  # (a loop: a comprehension is one more function call)
         for o in self._others:
@@ -461,27 +471,28 @@ class KinematicBody:
         c = s = None  # cos and sin of theta, once needed
         if field._grid is not None:
             gx0, gy0, nx, ny = field._grid
-            # field.clearance, in grid cells: of the centre, then of each disc's centre (the
-            # centre's cell plus the disc's offset turned by theta; rounding may pick a
-            # neighbouring cell for a point on a cell's border, which the bounds' slack covers)
+            # field.clearance, in grid cells: of the centre, then of each disc's centre at the
+            # nearest tabulated heading (the centre's cell plus the turned offset; rounding may
+            # pick a neighbouring cell for a point on a cell's border: the bounds' slack covers
+            # it), against the grown radius
             gx, gy = (x - gx0) / GRID_CELL, (y - gy0) / GRID_CELL
             m = q / GRID_CELL + 1.0
             if m <= gx < nx - m and m <= gy < ny - m:  # (every disc is inside the grid)
                 clear = field._clear
                 if clear[int(gx) * ny + int(gy)] <= q:
-                    c, s = math.cos(th), math.sin(th)
-                    for i, (_, _, r, dx, dy) in enumerate(discs):
-                        if clear[int(gx + c * dx - s * dy) * ny + int(gy + s * dx + c * dy)] <= r:
+                    h = round(th * (HEADINGS / (2 * math.pi))) % HEADINGS
+                    for i, (ox, oy, r) in enumerate(turned[h]):
+                        if clear[int(gx + ox) * ny + int(gy + oy)] <= r:
                             seen.append(i)
             elif field.clearance(x, y) <= q:
                 c, s = math.cos(th), math.sin(th)
-                for i, (cx, cy, r, _, _) in enumerate(discs):
+                for i, (cx, cy, r) in enumerate(discs):
                     if field.clearance(x + c * cx - s * cy, y + s * cx + c * cy) <= r:
                         seen.append(i)
         if others:
             if c is None:
                 c, s = math.cos(th), math.sin(th)
-            for i, (cx, cy, r, _, _) in enumerate(discs):
+            for i, (cx, cy, r) in enumerate(discs):
                 if i in seen:
                     continue
                 wx, wy = x + c * cx - s * cy, y + s * cx + c * cy
