@@ -137,6 +137,19 @@ def _static_grid(boxes: tuple[tuple[float, float, float, float], ...],
     return x0, y0, nx, ny, linf.ravel().tolist(), clear.ravel().tolist(), candidates
 
 
+@functools.lru_cache(maxsize=16)
+def _turned_discs(discs: tuple[tuple[float, float, float], ...]) -> list[list[tuple]]:
+    """``KinematicBackend._ray_bounds``' table ``turned`` of the sensor discs (cx, cy, r)."""
+    o = np.array([d[:2] for d in discs])
+    th = np.arange(HEADINGS) * (2 * math.pi / HEADINGS)
+    c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+    ox = (c * o[:, 0] - s * o[:, 1]) / GRID_CELL
+    oy = (s * o[:, 0] + c * o[:, 1]) / GRID_CELL
+    grown = [r + math.hypot(cx, cy) * math.pi / HEADINGS + 1e-9 for cx, cy, r in discs]
+    return [list(zip(a, b, grown, strict=True))
+            for a, b in zip(ox.tolist(), oy.tolist(), strict=True)]
+
+
 class _StaticBodies:
     """The world's static bodies as the kinematic model queries them.
 
@@ -294,17 +307,9 @@ class KinematicBackend:
         got = self._bounds.get(key)
         if got is None:
             self_clear = layout.outward and layout.min_start > body._shell_r + 1e-6
-            discs = [(cx, cy, r + CULL_MARGIN) for cx, cy, r in layout.sensor_discs]
-            o = np.array([d[:2] for d in discs])
-            th = np.arange(HEADINGS) * (2 * math.pi / HEADINGS)
-            c, s = np.cos(th)[:, None], np.sin(th)[:, None]
-            ox = (c * o[:, 0] - s * o[:, 1]) / GRID_CELL
-            oy = (s * o[:, 0] + c * o[:, 1]) / GRID_CELL
-            grown = [r + math.hypot(cx, cy) * math.pi / HEADINGS + 1e-9 for cx, cy, r in discs]
-            turned = [list(zip(a, b, grown, strict=True))
-                      for a, b in zip(ox.tolist(), oy.tolist(), strict=True)]
+            discs = tuple((cx, cy, r + CULL_MARGIN) for cx, cy, r in layout.sensor_discs)
             got = self._bounds[key] = (len(layout.starts), layout.k, layout.reach + CULL_MARGIN,
-                                       self_clear, discs, turned)
+                                       self_clear, discs, _turned_discs(discs))
         body._ray_bounds = (layout, got)
         return got
 
