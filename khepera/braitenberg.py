@@ -9,6 +9,8 @@ constant forward drive; the learner (chapter 6) adds it to the homing command.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .params import N_IR
@@ -46,7 +48,11 @@ def avoidance(proximity, weights: np.ndarray = DEFAULT_WEIGHTS, gain: float = 1.
     if not lit:  # free space: every activation is 0, the sum +0.0
         return np.zeros(2)
     scale = 1023.0 - threshold
-    if scale > 0.0:  # the readings at or below the threshold activate nothing (+0.0)
+    if 0.0 < scale < math.inf:  # the readings at or below the threshold activate nothing (+0.0)
+        # (numpy's formula gives them max(x <= 0, 0.0): +0.0 here (numpy 2.4), -0.0 only for
+        # a reading -0.0 at threshold +0.0, which changes no sum with a nonzero term; an
+        # infinite scale, threshold -inf, goes to numpy: inf / inf is a NaN whose sign bit
+        # Python and numpy set differently)
         act = [0.0] * N_IR
         for i in lit:
             act[i] = min(max((values[i] - threshold) / scale, 0.0), 1.0)

@@ -24,6 +24,7 @@ sensor's heading; the sensor's response is the cos-weighted mean of the per-ray 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -84,6 +85,35 @@ def response(model: str, d, ir_range: float) -> np.ndarray | float:
         raise ValueError(f"unknown IR model {model!r} (known: {', '.join(RESPONSES)})") from None
     out = fn(d, ir_range)
     return float(out) if type(d) is float else out
+
+
+@functools.cache
+def sums_in_ray_order(k: int) -> bool:
+    """Whether this numpy sums each row of a C-contiguous (8, ``k``) float array (``sum(axis=
+    -1)``, as ``RayLayout.combine`` does) one term after the other from +0.0: ((0 + t0) + t1)
+    + ... . ``RayLayout.combine_sparse`` sums that way, leaving out the +0.0 terms of the rays
+    that miss (adding +0.0 changes no sum), so it is ``combine`` bit for bit exactly when this
+    holds. numpy's pairwise summation adds fewer than 8 terms in a plain loop (for 8 or more
+    it keeps 8 partial sums), but that is its implementation, not a promise: this probes it
+    (rows 1 at one place, 2**-53 elsewhere, where any other grouping rounds differently, and
+    random rows). False: use ``combine``."""
+    if k < 1:
+        return False
+    tiny = 2.0 ** -53
+    rows = [[1.0 if i == j else tiny for i in range(k)] for j in range(k)]
+    rng = np.random.default_rng(k)  # (a fixed probe, not a simulation stream)
+    n = 56 + (-k) % N_IR  # (whole (8, k) blocks)
+    rows += (rng.random((n, k)) * 2.0 ** rng.integers(-40, 40, (n, k))).tolist()
+    for b in range(0, len(rows), N_IR):
+        block = rows[b:b + N_IR]
+        got = (np.array(block) * np.ones((N_IR, k))).sum(axis=-1).tolist()
+        for row, g in zip(block, got, strict=True):
+            want = 0.0
+            for t in row:
+                want += t
+            if g != want:
+                return False
+    return True
 
 
 class RayLayout:
@@ -170,8 +200,9 @@ class RayLayout:
     def combine_sparse(self, rays: list[int], values: list[float]) -> list[float]:
         """``combine`` of one robot's per-ray responses that are ``values`` at the (ascending)
         ray indices ``rays`` and 0 elsewhere, on Python floats: the weighted terms of each
-        sensor summed in ray order, the zero terms left out (exact: numpy sums fewer than 8
-        terms in order, so this is bit for bit ``combine`` for k < 8)."""
+        sensor summed in ray order from +0.0, the zero terms left out. Bit for bit ``combine``
+        where ``sums_in_ray_order(k)`` (numpy 2.4: k < 8); elsewhere it may differ in the last
+        bit."""
         out = [0.0] * N_IR
         k, w = self.k, self._ray_weights
         for j, v in zip(rays, values, strict=True):

@@ -52,3 +52,24 @@ def test_avoidance_is_the_numpy_formula_bit_for_bit():
             want = 1.5 * (act @ weights)
         got = avoidance(p, weights, gain=1.5, threshold=threshold)
         assert got.tobytes() == want.tobytes()
+
+
+def test_avoidance_at_odd_values_is_the_numpy_formula_bit_for_bit():
+    # the edges of the float path: -0.0, NaN and inf readings, thresholds at or beyond 1023,
+    # -inf (inf / inf: a NaN whose sign Python and numpy set differently), NaN; NaN gains
+    rng = np.random.default_rng(8)
+    specials = [0.0, -0.0, 100.0, 100.00000000000001, 1023.0, 1024.0, np.nan, np.inf, -np.inf,
+                5e-324, -1e308]
+    for threshold in (100.0, 0.0, -0.0, 1023.0, 2000.0, np.nan, -np.inf, np.inf, 5e-324):
+        for gain in (1.0, -0.0, np.nan):
+            for _ in range(40):
+                p = rng.choice(specials + rng.integers(0, 1024, 4).tolist(), size=8)
+                with np.errstate(all="ignore"):
+                    if p.max() <= threshold:
+                        want = np.zeros(2)
+                    else:
+                        act = np.minimum(np.maximum((p - threshold) / (1023.0 - threshold),
+                                                    0.0), 1.0)
+                        want = gain * (act @ DEFAULT_WEIGHTS)
+                    got = avoidance(p, DEFAULT_WEIGHTS, gain=gain, threshold=threshold)
+                assert got.tobytes() == want.tobytes(), (p, threshold, gain)
