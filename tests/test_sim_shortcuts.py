@@ -142,3 +142,36 @@ def test_lazy_bodies_are_in_place_when_asked():
         for body in [sim._learner] + [m.body for m in sim.movers]:
             pos, _ = pb.getBasePositionAndOrientation(body.shell, physicsClientId=cid)
             assert pos[:2] == pytest.approx(body.pose[:2], abs=1e-12)
+
+
+@pytest.mark.xfail(strict=True, reason="review8: kinematic ray culling rounds th * HEADINGS / "
+                   "2 pi, which loses the heading for |th| >~ 1e16 rad (place() accepts any "
+                   "finite heading); dd534a6 culled by cos/sin of th and was right")
+def test_culling_at_a_far_heading_matches_a_full_cast(monkeypatch):
+    # a robot 2-4 cm in front of the arena's east wall at heading 1e17 rad (finite: place()
+    # takes it): the culled cast must equal a full one
+    original = kin.KinematicBackend.cast_rays
+    differ = []
+
+    def checked(self, owners, make_rays):
+        got = original(self, owners, make_rays)
+        for b in self.bodies:
+            b._sync()
+        frm, to = make_rays()
+        res = pb.rayTestBatch(frm, to, numThreads=1, collisionFilterMask=RAY_GROUP,
+                              physicsClientId=self._cid)
+        want = [r[2] for r in res]
+        differ.append(list(got if got is not None else [1.0] * len(want)) != want)
+        return got
+
+    monkeypatch.setattr(kin.KinematicBackend, "cast_rays", checked)
+    with Simulation("arena", "kinematic", seed=0) as sim:
+        boxes = sim._learner._field.boxes
+        east = max(b[3] for b in boxes)
+        wall_x = min(b[0] for b in boxes if b[3] == east)
+        rng = np.random.default_rng(0)
+        for _ in range(20):
+            sim.robot.place(wall_x - 0.06 + rng.uniform(0, 0.02), rng.uniform(-0.2, 0.2),
+                            1e17 + rng.uniform(-3.0, 3.0))
+            sim.robot.read_proximity()
+    assert not any(differ)
