@@ -76,7 +76,9 @@ class IRSensors:
 def counts(clean, noise: float, u) -> list[int]:
     """Integer readings of the clean readings ``clean`` (floats) with noise draws ``u``:
     clean x (1 + noise u), clipped to 0..1023, rounded half to even (as ``np.rint``). (Python
-    floats: a Khepera has 8 sensors, too few for numpy to pay off; the same IEEE operations.)"""
+    floats: a Khepera has 8 sensors, too few for numpy to pay off; the same IEEE operations.
+    A NaN, which no validated parameters give, raises ValueError: numpy's cast made it
+    -2**63.)"""
     return [round(min(max(c * (1.0 + noise * v), 0.0), 1023.0))
             for c, v in zip(clean, u, strict=True)]
 
