@@ -482,7 +482,9 @@ class KinematicBody:
             # it), against the grown radius
             gx, gy = (x - gx0) / GRID_CELL, (y - gy0) / GRID_CELL
             m = q / GRID_CELL + 1.0
-            if m <= gx < nx - m and m <= gy < ny - m:  # (every disc is inside the grid)
+            if m <= gx < nx - m and m <= gy < ny - m and -1e6 < th < 1e6:
+                # (every disc is inside the grid; a heading this small is binned within
+                # 1e-7 of a bin, beyond it th * HEADINGS / 2 pi loses the angle)
                 clear = field._clear
                 if clear[int(gx) * ny + int(gy)] <= q:
                     h = round(th * (HEADINGS / (2 * math.pi))) % HEADINGS
