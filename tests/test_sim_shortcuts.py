@@ -71,6 +71,37 @@ def test_skipped_closest_point_queries_would_find_nothing():
     assert skipped > 1000
 
 
+
+def test_colliders_out_of_a_moves_reach_are_farther_than_it():
+    # _closest(..., travel) skips a collider beyond travel + CONTACT_GAP (+ safety) by its
+    # outline: PyBullet must find it farther than travel + CONTACT_GAP
+    with Simulation("arena", "kinematic") as sim:
+        field, cid = sim._backend._field, sim._cid
+        learner, mover = sim._learner, sim.movers[0].body
+        me, r = learner._bid, learner._radius
+        rng = np.random.default_rng(2)
+        skipped = 0
+        for _ in range(3000):
+            x, y = rng.uniform(-0.52, 0.52, 2)
+            th = rng.uniform(-math.pi, math.pi)
+            travel = rng.uniform(0.0, 0.05)
+            far = travel + kin.CONTACT_GAP + kin.CLOSEST_SAFETY
+            pb.resetBasePositionAndOrientation(me, (x, y, 0.0), kin.quat(th),
+                                               physicsClientId=cid)
+            a = rng.uniform(-math.pi, math.pi)
+            c = 2 * r + rng.uniform(0.0, 0.06)
+            ox, oy = x + c * math.cos(a), y + c * math.sin(a)
+            pb.resetBasePositionAndOrientation(mover.body, (ox, oy, 0.0), kin.quat(a),
+                                               physicsClientId=cid)
+            out = [b for b in field.ids if field.farther(b, x, y, r + far)]
+            if c - mover._radius >= r + far:
+                out.append(mover.body)
+            for body in out:
+                skipped += 1
+                pts = pb.getClosestPoints(me, body, 0.3, physicsClientId=cid)
+                assert min((q[8] for q in pts), default=math.inf) > travel + kin.CONTACT_GAP
+    assert skipped > 1000
+
 @pytest.mark.parametrize("rays", [1, 5])
 def test_culled_rays_match_a_full_cast(monkeypatch, rays):
     from khepera.params import RobotParams

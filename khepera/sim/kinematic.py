@@ -483,14 +483,20 @@ class KinematicBody:
         _, pts = self._closest(pose, threshold)
         return min((q[8] for q in pts), default=math.inf)
 
-    def _closest(self, pose, threshold: float) -> tuple[float, list]:
+    def _closest(self, pose, threshold: float, travel: float = math.inf) -> tuple[float, list]:
         """(d, points): PyBullet closest points of the body at ``pose`` within ``threshold``
         of the colliders that may be that close, and d = the smallest distance, or
         ``threshold`` if none is that close (a lower bound of the clearance).
 
         Broad phase: static bodies from their AABBs (``_StaticBodies.overlapping``), other
         robots by centre distance. A static body that is farther than ``threshold`` by its
-        outline (with a safety margin) has no closest points within it: it is not queried."""
+        outline (with a safety margin) has no closest points within it: it is not queried.
+        ``travel`` [m] (``_piece``: the most the body moves in the rest of its piece): a
+        collider farther than ``travel + CONTACT_GAP`` by its outline (safety margin again)
+        is not queried either. Its points could not change the motion: with them the rest
+        of the piece is free (d - CONTACT_GAP >= travel), and when another collider is
+        nearer their half-planes lie beyond any chord (``_constrain`` leaves them inactive:
+        its projections never lengthen a move), so d and the clipping are theirs."""
         x, y = pose[0], pose[1]
         near = []
         if self._statics:
@@ -501,8 +507,10 @@ class KinematicBody:
                 rq = max(threshold, FREE_QUERY)
                 near = self._field.overlapping(x, y, self._radius + rq)
                 self._free = (x, y, -1.0) if near else (x, y, rq)
+        # a collider beyond `far` of the body (by its outline) cannot matter (see above)
+        far = travel + CONTACT_GAP + CLOSEST_SAFETY
         if self._others:
-            r = self._radius + threshold
+            r = self._radius + (threshold if threshold < far else far)
             for other in self._others:
                 op = other._pose
                 if math.hypot(op[0] - x, op[1] - y) - other._radius < r:
@@ -510,7 +518,7 @@ class KinematicBody:
         if not near:
             return threshold, []
         farther = self._field.farther
-        reach = self._radius + threshold + CLOSEST_SAFETY
+        reach = self._radius + (threshold + CLOSEST_SAFETY if threshold < far else far)
         cid, me = self._cid, self._bid
         pts = []
         for other in near:
@@ -566,7 +574,7 @@ class KinematicBody:
         if omega > 0.0:
             h_slide = min(h_slide, SLIDE_TURN / omega)
         t = 0.0
-        d, pts = self._closest(pose, speed * dt + BROAD_MARGIN)
+        d, pts = self._closest(pose, speed * dt + BROAD_MARGIN, speed * dt)
         deflected = False
         while True:
             rem = dt - t
@@ -584,7 +592,7 @@ class KinematicBody:
                 pose = kinematics.integrate(pose, vl, vr, h, axle)
                 self._count(h)
                 t += h
-                d, pts = self._closest(pose, speed * (dt - t) + BROAD_MARGIN)
+                d, pts = self._closest(pose, speed * (dt - t) + BROAD_MARGIN, speed * (dt - t))
                 continue
             # near something: one chord, clipped by the contacts' half-planes
             h = min(rem, h_slide)
@@ -610,8 +618,8 @@ class KinematicBody:
             t += h
             if t >= dt - 1e-12 or (dx == 0.0 and dy == 0.0 and omega == 0.0):
                 break
-            reach = min(speed * (dt - t), SLIDE_STEP)
-            d, pts = self._closest(pose, reach + BROAD_MARGIN)
+            travel = speed * (dt - t)
+            d, pts = self._closest(pose, min(travel, SLIDE_STEP) + BROAD_MARGIN, travel)
         self._pose = pose
         if deflected:
             self.blocked = True
