@@ -51,6 +51,19 @@ def test_static_broad_phase_is_pybullets(monkeypatch):
     assert len(calls) > 3000 and any(calls) and not all(calls)
 
 
+def test_round_obstacles_are_discs_seen_from_above():
+    # (an AABB's width and depth may differ in the last bit: still a disc)
+    with Simulation("arena", "kinematic") as sim:
+        field, cid = sim._backend._field, sim._cid
+        kinds = {b: pb.getCollisionShapeData(b, -1, physicsClientId=cid)[0][2] for b in field.ids}
+        round_ = [b for b, k in kinds.items() if k in (pb.GEOM_SPHERE, pb.GEOM_CYLINDER)]
+        assert len(round_) == 7
+        for b in round_:
+            disc, cx, cy, r, _ = field._footprints[b]
+            (x, y, _), _ = pb.getBasePositionAndOrientation(b, physicsClientId=cid)
+            assert disc and (cx, cy) == pytest.approx((x, y), abs=1e-12)
+            assert r == pytest.approx(0.035, abs=0.0051)
+
 def test_skipped_closest_point_queries_would_find_nothing():
     with Simulation("arena", "kinematic") as sim:
         field, cid = sim._backend._field, sim._cid

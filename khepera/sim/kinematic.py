@@ -167,10 +167,12 @@ class _StaticBodies:
             lo, hi = pb.getAABB(body, -1, physicsClientId=cid)
             self.boxes.append((lo[0], lo[1], lo[2], hi[0], hi[1], hi[2], body))
             kind = pb.getCollisionShapeData(body, -1, physicsClientId=cid)[0][2]
-            if kind in round_kinds and hi[0] - lo[0] == hi[1] - lo[1]:
-                # an upright cylinder or a sphere: a disc seen from above
+            wx, wy = hi[0] - lo[0], hi[1] - lo[1]
+            if kind in round_kinds and abs(wx - wy) <= 1e-9:
+                # an upright cylinder or a sphere: a disc seen from above (its AABB's width
+                # and depth may differ in the last bit: the larger is the diameter)
                 self._footprints[body] = (True, 0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]),
-                                          0.5 * (hi[0] - lo[0]), 0.0)
+                                          0.5 * max(wx, wy), 0.0)
             else:
                 self._footprints[body] = (False, lo[0], lo[1], hi[0], hi[1])
         gx0, gy0, nx, ny, bounds, clear, cands = _static_grid(
