@@ -57,6 +57,8 @@ CANDIDATE_RANGE = 0.15  # m, reach of the per-cell lists of nearby static bodies
 CLOSEST_SAFETY = 1e-4  # m: a static body this much beyond a query's distance is not queried
 
 _FRACTION = operator.itemgetter(2)
+# In the motion code below, ``a if a <= b else b`` is min(a, b) (the same float, without
+# the cost of a builtin call that parses keywords); likewise for max.
 
 
 def _constrain(dx: float, dy: float, pts) -> tuple[float, float]:
@@ -73,7 +75,8 @@ def _constrain(dx: float, dy: float, pts) -> tuple[float, float]:
         nx, ny = q[7][0], q[7][1]
         m2 = nx * nx + ny * ny
         if m2 > 1e-12:
-            cons.append((nx, ny, m2, max(q[8] - CONTACT_GAP, 0.0)))
+            g = q[8] - CONTACT_GAP
+            cons.append((nx, ny, m2, g if g >= 0.0 else 0.0))
     for _ in range(PROJECTION_ROUNDS):
         ok = True
         for nx, ny, m2, g in cons:
@@ -88,7 +91,9 @@ def _constrain(dx: float, dy: float, pts) -> tuple[float, float]:
     for nx, ny, _, g in cons:
         u = dx * nx + dy * ny
         if u < -g:
-            s = min(s, g / -u)
+            f = g / -u
+            if f < s:
+                s = f
     return s * dx, s * dy
 
 
@@ -269,7 +274,9 @@ class KinematicBackend:
         while self._time < end - 1e-9:
             if movers.due(self._time):
                 movers.update(self._time)
-            nxt = min(end, movers.next_update)
+            nxt = movers.next_update
+            if end <= nxt:
+                nxt = end
             h = nxt - self._time
             if h > 1e-12:
                 for b in self.bodies:
@@ -506,7 +513,7 @@ class KinematicBody:
             if math.hypot(x - fx, y - fy) + threshold > fr:
                 # query a little wider than needed: an empty answer is then remembered as a
                 # disc free of static bodies, and moves inside it skip the query
-                rq = max(threshold, FREE_QUERY)
+                rq = threshold if threshold >= FREE_QUERY else FREE_QUERY
                 near = self._field.overlapping(x, y, self._radius + rq)
                 self._free = (x, y, -1.0) if near else (x, y, rq)
         # a collider beyond `far` of the body (by its outline) cannot matter (see above)
@@ -547,7 +554,7 @@ class KinematicBody:
             if t >= self._next_tick - 1e-12:
                 motors.draw_noise()
                 self._next_tick = (math.floor(t / SPEED_TICK + 1e-9) + 1) * SPEED_TICK
-            piece_end = min(end, self._next_tick)
+            piece_end = end if end <= self._next_tick else self._next_tick
             self._piece(piece_end - t)
             t = piece_end
 
@@ -574,7 +581,9 @@ class KinematicBody:
         omega = abs(vr - vl) / axle
         h_slide = SLIDE_STEP / speed
         if omega > 0.0:
-            h_slide = min(h_slide, SLIDE_TURN / omega)
+            h_turn = SLIDE_TURN / omega
+            if h_turn < h_slide:
+                h_slide = h_turn
         t = 0.0
         d, pts = self._closest(pose, speed * dt + BROAD_MARGIN, speed * dt)
         deflected = False
@@ -597,7 +606,7 @@ class KinematicBody:
                 d, pts = self._closest(pose, speed * (dt - t) + BROAD_MARGIN, speed * (dt - t))
                 continue
             # near something: one chord, clipped by the contacts' half-planes
-            h = min(rem, h_slide)
+            h = rem if rem <= h_slide else h_slide
             nxt = kinematics.integrate(pose, vl, vr, h, axle)
             cx, cy = nxt[0] - pose[0], nxt[1] - pose[1]
             dx, dy = _constrain(cx, cy, pts)
@@ -613,7 +622,8 @@ class KinematicBody:
                     if omega == 0.0:
                         h = rem
                     else:
-                        h = min(rem, SLIDE_TURN / omega)
+                        h_turn = SLIDE_TURN / omega
+                        h = rem if rem <= h_turn else h_turn
                         nxt = kinematics.integrate(pose, vl, vr, h, axle)
                 pose = (pose[0] + dx, pose[1] + dy, nxt[2])
                 self._count_slide(h, (dx * cx + dy * cy) / c2 if c2 > 0.0 else 0.0)
@@ -621,7 +631,8 @@ class KinematicBody:
             if t >= dt - 1e-12 or (dx == 0.0 and dy == 0.0 and omega == 0.0):
                 break
             travel = speed * (dt - t)
-            d, pts = self._closest(pose, min(travel, SLIDE_STEP) + BROAD_MARGIN, travel)
+            reach = travel if travel <= SLIDE_STEP else SLIDE_STEP
+            d, pts = self._closest(pose, reach + BROAD_MARGIN, travel)
         self._pose = pose
         if deflected:
             self.blocked = True
