@@ -16,7 +16,12 @@ from .params import NOMINAL_AXLE_LENGTH, RobotParams
 def round_speed(c: float, cmin: int, cmax: int) -> int:
     """Eqs. 17-18: a real-valued wheel command [units] clamped to [cmin, cmax] and otherwise
     rounded half up, floor(c + 0.5), to the integer speed a Khepera takes."""
-    return int(min(max(math.floor(c + 0.5), cmin), cmax))
+    v = math.floor(c + 0.5)  # (the clamps without builtin min/max calls: ~1k instructions each)
+    if v < cmin:
+        v = cmin
+    if v > cmax:
+        v = cmax
+    return int(v)
 
 
 _TWO_PI = 2 * math.pi
