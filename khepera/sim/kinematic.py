@@ -366,6 +366,15 @@ class KinematicBody:
         self.motors = Motors(params, motor_rng)
         self.blocked = False
         self._cid = cid
+        # the two PyBullet calls of the motion path, bound to the client; without the keyword
+        # when it is client 0 (PyBullet's default): parsing it costs ~3.5k instructions a call
+        if cid == 0:
+            self._closest_points, self._reset_pose = (pb.getClosestPoints,
+                                                      pb.resetBasePositionAndOrientation)
+        else:
+            self._closest_points = functools.partial(pb.getClosestPoints, physicsClientId=cid)
+            self._reset_pose = functools.partial(pb.resetBasePositionAndOrientation,
+                                                 physicsClientId=cid)
         self._field = field
         self._statics = field.ids  # static bodies of the world
         self._others: list[KinematicBody] = []  # the other robots
@@ -433,8 +442,7 @@ class KinematicBody:
 
     def _place_body(self, pose) -> None:
         x, y, th = pose
-        pb.resetBasePositionAndOrientation(self._bid, (x, y, 0.0), quat(th),
-                                           physicsClientId=self._cid)
+        self._reset_pose(self._bid, (x, y, 0.0), quat(th))
         self._body_at = pose
 
     def _sync_shell(self) -> None:
@@ -528,14 +536,14 @@ class KinematicBody:
             return threshold, []
         farther = self._field.farther
         reach = self._radius + (threshold + CLOSEST_SAFETY if threshold < far else far)
-        cid, me = self._cid, self._bid
+        me, closest_points = self._bid, self._closest_points
         pts = []
         for other in near:
             if farther(other, x, y, reach):
                 continue
             if self._body_at != pose:
                 self._place_body(pose)
-            pts += pb.getClosestPoints(me, other, threshold, physicsClientId=cid)
+            pts += closest_points(me, other, threshold)
         d = threshold
         for q in pts:
             if q[8] < d:
