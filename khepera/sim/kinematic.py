@@ -514,7 +514,7 @@ class KinematicBody:
         of the piece is free (d - CONTACT_GAP >= travel), and when another collider is
         nearer their half-planes lie beyond any chord (``_constrain`` leaves them inactive:
         its projections never lengthen a move), so d and the clipping are theirs."""
-        x, y = pose[0], pose[1]
+        x, y, _ = pose
         near = []
         if self._statics:
             fx, fy, fr = self._free
@@ -587,11 +587,6 @@ class KinematicBody:
             enc[1] += er * dt / SPEED_TICK
             return
         omega = abs(vr - vl) / axle
-        h_slide = SLIDE_STEP / speed
-        if omega > 0.0:
-            h_turn = SLIDE_TURN / omega
-            if h_turn < h_slide:
-                h_slide = h_turn
         t = 0.0
         d, pts = self._closest(pose, speed * dt + BROAD_MARGIN, speed * dt)
         deflected = False
@@ -613,7 +608,13 @@ class KinematicBody:
                 t += h
                 d, pts = self._closest(pose, speed * (dt - t) + BROAD_MARGIN, speed * (dt - t))
                 continue
-            # near something: one chord, clipped by the contacts' half-planes
+            # near something: one chord (at most SLIDE_STEP and SLIDE_TURN), clipped by the
+            # contacts' half-planes
+            h_slide = SLIDE_STEP / speed
+            if omega > 0.0:
+                h_turn = SLIDE_TURN / omega
+                if h_turn < h_slide:
+                    h_slide = h_turn
             h = rem if rem <= h_slide else h_slide
             nxt = kinematics.integrate(pose, vl, vr, h, axle)
             cx, cy = nxt[0] - pose[0], nxt[1] - pose[1]
