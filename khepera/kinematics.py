@@ -25,6 +25,7 @@ def round_speed(c: float, cmin: int, cmax: int) -> int:
 
 
 _TWO_PI = 2 * math.pi
+_sin, _cos = math.sin, math.cos  # (one global lookup each in integrate, a hot path)
 
 
 def wrap_angle(a):
@@ -52,10 +53,10 @@ def integrate(pose: tuple[float, float, float], v_left: float, v_right: float, d
     v = 0.5 * (v_left + v_right)
     w = (v_right - v_left) / axle
     if abs(w * dt) < 1e-12:
-        return x + v * dt * math.cos(th), y + v * dt * math.sin(th), th
+        return x + v * dt * _cos(th), y + v * dt * _sin(th), th
     r = v / w
     th2 = th + w * dt
-    return x + r * (math.sin(th2) - math.sin(th)), y - r * (math.cos(th2) - math.cos(th)), th2
+    return x + r * (_sin(th2) - _sin(th)), y - r * (_cos(th2) - _cos(th)), th2
 
 
 def wheel_speeds(params: RobotParams, left_units: float, right_units: float) -> tuple[float, float]:
