@@ -53,7 +53,9 @@ PROJECTION_ROUNDS = 4  # successive projections onto the contacts' half-planes (
 CULL_MARGIN = 1e-3  # m: a robot's IR rays are cast only if something is within reach + this
 GRID_CELL = 0.005  # m, cell of the grid of distance bounds to the static bodies
 GRID_PAD = 0.25  # m the grid extends beyond the static bodies
-CANDIDATE_RANGE = 0.15  # m, reach of the per-cell lists of nearby static bodies
+# m, reach of the per-cell lists of nearby static bodies: a Khepera's broad-phase queries reach
+# radius + FREE_QUERY = 0.0775 m (or its move + margin, if longer); a wider one scans all bodies
+CANDIDATE_RANGE = 0.08
 CLOSEST_SAFETY = 1e-4  # m: a static body this much beyond a query's distance is not queried
 
 _FRACTION = operator.itemgetter(2)
