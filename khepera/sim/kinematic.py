@@ -236,9 +236,12 @@ class _StaticBodies:
         elif half < GRID_PAD - 1e-7:
             return []
         x0, y0, x1, y1 = x - half, y - half, x + half, y + half
-        return [b for bx0, by0, bz0, bx1, by1, bz1, b in boxes
-                if bx0 <= x1 and bx1 >= x0 and by0 <= y1 and by1 >= y0
-                and bz0 <= 1.0 and bz1 >= -1.0]
+        found = []  # (a loop, not a comprehension: the lists are short, mostly empty)
+        for bx0, by0, bz0, bx1, by1, bz1, b in boxes:
+            if (bx0 <= x1 and bx1 >= x0 and by0 <= y1 and by1 >= y0
+                    and bz0 <= 1.0 and bz1 >= -1.0):
+                found.append(b)
+        return found
 
 
 class KinematicBackend:
