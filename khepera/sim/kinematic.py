@@ -538,7 +538,7 @@ class KinematicBody:
         near = []
         if self._statics:
             fx, fy, fr = self._free
-            if math.hypot(x - fx, y - fy) + threshold > fr:
+            if fr < 0.0 or math.hypot(x - fx, y - fy) + threshold > fr:  # (fr < 0: no disc)
                 # query a little wider than needed: an empty answer is then remembered as a
                 # disc free of static bodies, and moves inside it skip the query
                 rq = threshold if threshold >= FREE_QUERY else FREE_QUERY
