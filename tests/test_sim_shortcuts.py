@@ -51,6 +51,19 @@ def test_static_broad_phase_is_pybullets(monkeypatch):
     assert len(calls) > 3000 and any(calls) and not all(calls)
 
 
+def test_round_obstacles_are_discs_seen_from_above():
+    # (an AABB's width and depth may differ in the last bit: still a disc)
+    with Simulation("arena", "kinematic") as sim:
+        field, cid = sim._backend._field, sim._cid
+        kinds = {b: pb.getCollisionShapeData(b, -1, physicsClientId=cid)[0][2] for b in field.ids}
+        round_ = [b for b, k in kinds.items() if k in (pb.GEOM_SPHERE, pb.GEOM_CYLINDER)]
+        assert len(round_) == 7
+        for b in round_:
+            disc, cx, cy, r, _ = field._footprints[b]
+            (x, y, _), _ = pb.getBasePositionAndOrientation(b, physicsClientId=cid)
+            assert disc and (cx, cy) == pytest.approx((x, y), abs=1e-12)
+            assert r == pytest.approx(0.035, abs=0.0051)
+
 def test_skipped_closest_point_queries_would_find_nothing():
     with Simulation("arena", "kinematic") as sim:
         field, cid = sim._backend._field, sim._cid
@@ -70,6 +83,37 @@ def test_skipped_closest_point_queries_would_find_nothing():
                     assert pb.getClosestPoints(me, body, threshold, physicsClientId=cid) == ()
     assert skipped > 1000
 
+
+
+def test_colliders_out_of_a_moves_reach_are_farther_than_it():
+    # _closest(..., travel) skips a collider beyond travel + CONTACT_GAP (+ safety) by its
+    # outline: PyBullet must find it farther than travel + CONTACT_GAP
+    with Simulation("arena", "kinematic") as sim:
+        field, cid = sim._backend._field, sim._cid
+        learner, mover = sim._learner, sim.movers[0].body
+        me, r = learner._bid, learner._radius
+        rng = np.random.default_rng(2)
+        skipped = 0
+        for _ in range(3000):
+            x, y = rng.uniform(-0.52, 0.52, 2)
+            th = rng.uniform(-math.pi, math.pi)
+            travel = rng.uniform(0.0, 0.05)
+            far = travel + kin.CONTACT_GAP + kin.CLOSEST_SAFETY
+            pb.resetBasePositionAndOrientation(me, (x, y, 0.0), kin.quat(th),
+                                               physicsClientId=cid)
+            a = rng.uniform(-math.pi, math.pi)
+            c = 2 * r + rng.uniform(0.0, 0.06)
+            ox, oy = x + c * math.cos(a), y + c * math.sin(a)
+            pb.resetBasePositionAndOrientation(mover.body, (ox, oy, 0.0), kin.quat(a),
+                                               physicsClientId=cid)
+            out = [b for b in field.ids if field.farther(b, x, y, r + far)]
+            if c - mover._radius >= r + far:
+                out.append(mover.body)
+            for body in out:
+                skipped += 1
+                pts = pb.getClosestPoints(me, body, 0.3, physicsClientId=cid)
+                assert min((q[8] for q in pts), default=math.inf) > travel + kin.CONTACT_GAP
+    assert skipped > 1000
 
 @pytest.mark.parametrize("rays", [1, 5])
 def test_culled_rays_match_a_full_cast(monkeypatch, rays):
