@@ -53,11 +53,15 @@ PROJECTION_ROUNDS = 4  # successive projections onto the contacts' half-planes (
 CULL_MARGIN = 1e-3  # m: a robot's IR rays are cast only if something is within reach + this
 GRID_CELL = 0.005  # m, cell of the grid of distance bounds to the static bodies
 GRID_PAD = 0.25  # m the grid extends beyond the static bodies
-CANDIDATE_RANGE = 0.15  # m, reach of the per-cell lists of nearby static bodies
+# m, reach of the per-cell lists of nearby static bodies: a Khepera's broad-phase queries reach
+# radius + FREE_QUERY = 0.0775 m (or its move + margin, if longer); a wider one scans all bodies
+CANDIDATE_RANGE = 0.08
 CLOSEST_SAFETY = 1e-4  # m: a static body this much beyond a query's distance is not queried
 HEADINGS = 1024  # headings at which the sensor discs' offsets are tabulated (ray culling)
 
 _FRACTION = operator.itemgetter(2)
+# In the motion code below, ``a if a <= b else b`` is min(a, b) (the same float, without
+# the cost of a builtin call that parses keywords); likewise for max.
 
 
 def _constrain(dx: float, dy: float, pts) -> tuple[float, float]:
@@ -74,7 +78,8 @@ def _constrain(dx: float, dy: float, pts) -> tuple[float, float]:
         nx, ny = q[7][0], q[7][1]
         m2 = nx * nx + ny * ny
         if m2 > 1e-12:
-            cons.append((nx, ny, m2, max(q[8] - CONTACT_GAP, 0.0)))
+            g = q[8] - CONTACT_GAP
+            cons.append((nx, ny, m2, g if g >= 0.0 else 0.0))
     for _ in range(PROJECTION_ROUNDS):
         ok = True
         for nx, ny, m2, g in cons:
@@ -89,7 +94,9 @@ def _constrain(dx: float, dy: float, pts) -> tuple[float, float]:
     for nx, ny, _, g in cons:
         u = dx * nx + dy * ny
         if u < -g:
-            s = min(s, g / -u)
+            f = g / -u
+            if f < s:
+                s = f
     return s * dx, s * dy
 
 
@@ -181,10 +188,12 @@ class _StaticBodies:
             lo, hi = pb.getAABB(body, -1, physicsClientId=cid)
             self.boxes.append((lo[0], lo[1], lo[2], hi[0], hi[1], hi[2], body))
             kind = pb.getCollisionShapeData(body, -1, physicsClientId=cid)[0][2]
-            if kind in round_kinds and hi[0] - lo[0] == hi[1] - lo[1]:
-                # an upright cylinder or a sphere: a disc seen from above
+            wx, wy = hi[0] - lo[0], hi[1] - lo[1]
+            if kind in round_kinds and abs(wx - wy) <= 1e-9:
+                # an upright cylinder or a sphere: a disc seen from above (its AABB's width
+                # and depth may differ in the last bit: the larger is the diameter)
                 self._footprints[body] = (True, 0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]),
-                                          0.5 * (hi[0] - lo[0]), 0.0)
+                                          0.5 * max(wx, wy), 0.0)
             else:
                 self._footprints[body] = (False, lo[0], lo[1], hi[0], hi[1])
         gx0, gy0, nx, ny, bounds, clear, cands = _static_grid(
@@ -241,9 +250,12 @@ class _StaticBodies:
         elif half < GRID_PAD - 1e-7:
             return []
         x0, y0, x1, y1 = x - half, y - half, x + half, y + half
-        return [b for bx0, by0, bz0, bx1, by1, bz1, b in boxes
-                if bx0 <= x1 and bx1 >= x0 and by0 <= y1 and by1 >= y0
-                and bz0 <= 1.0 and bz1 >= -1.0]
+        found = []  # (a loop, not a comprehension: the lists are short, mostly empty)
+        for bx0, by0, bz0, bx1, by1, bz1, b in boxes:
+            if (bx0 <= x1 and bx1 >= x0 and by0 <= y1 and by1 >= y0
+                    and bz0 <= 1.0 and bz1 >= -1.0):
+                found.append(b)
+        return found
 
 
 class KinematicBackend:
@@ -281,7 +293,9 @@ class KinematicBackend:
         while self._time < end - 1e-9:
             if movers.due(self._time):
                 movers.update(self._time)
-            nxt = min(end, movers.next_update)
+            nxt = movers.next_update
+            if end <= nxt:
+                nxt = end
             h = nxt - self._time
             if h > 1e-12:
                 for b in self.bodies:
@@ -377,6 +391,15 @@ class KinematicBody:
         self.motors = Motors(params, motor_rng)
         self.blocked = False
         self._cid = cid
+        # the two PyBullet calls of the motion path, bound to the client; without the keyword
+        # when it is client 0 (PyBullet's default): parsing it costs ~3.5k instructions a call
+        if cid == 0:
+            self._closest_points, self._reset_pose = (pb.getClosestPoints,
+                                                      pb.resetBasePositionAndOrientation)
+        else:
+            self._closest_points = functools.partial(pb.getClosestPoints, physicsClientId=cid)
+            self._reset_pose = functools.partial(pb.resetBasePositionAndOrientation,
+                                                 physicsClientId=cid)
         self._field = field
         self._statics = field.ids  # static bodies of the world
         self._others: list[KinematicBody] = []  # the other robots
@@ -444,8 +467,7 @@ class KinematicBody:
 
     def _place_body(self, pose) -> None:
         x, y, th = pose
-        pb.resetBasePositionAndOrientation(self._bid, (x, y, 0.0), quat(th),
-                                           physicsClientId=self._cid)
+        self._reset_pose(self._bid, (x, y, 0.0), quat(th))
         self._body_at = pose
 
     def _sync_shell(self) -> None:
@@ -516,26 +538,34 @@ class KinematicBody:
         _, pts = self._closest(pose, threshold)
         return min((q[8] for q in pts), default=math.inf)
 
-    def _closest(self, pose, threshold: float) -> tuple[float, list]:
+    def _closest(self, pose, threshold: float, travel: float = math.inf) -> tuple[float, list]:
         """(d, points): PyBullet closest points of the body at ``pose`` within ``threshold``
         of the colliders that may be that close, and d = the smallest distance, or
         ``threshold`` if none is that close (a lower bound of the clearance).
 
         Broad phase: static bodies from their AABBs (``_StaticBodies.overlapping``), other
         robots by centre distance. A static body that is farther than ``threshold`` by its
-        outline (with a safety margin) has no closest points within it: it is not queried."""
-        x, y = pose[0], pose[1]
+        outline (with a safety margin) has no closest points within it: it is not queried.
+        ``travel`` [m] (``_piece``: the most the body moves in the rest of its piece): a
+        collider farther than ``travel + CONTACT_GAP`` by its outline (safety margin again)
+        is not queried either. Its points could not change the motion: with them the rest
+        of the piece is free (d - CONTACT_GAP >= travel), and when another collider is
+        nearer their half-planes lie beyond any chord (``_constrain`` leaves them inactive:
+        its projections never lengthen a move), so d and the clipping are theirs."""
+        x, y, _ = pose
         near = []
         if self._statics:
             fx, fy, fr = self._free
-            if math.hypot(x - fx, y - fy) + threshold > fr:
+            if fr < 0.0 or math.hypot(x - fx, y - fy) + threshold > fr:  # (fr < 0: no disc)
                 # query a little wider than needed: an empty answer is then remembered as a
                 # disc free of static bodies, and moves inside it skip the query
-                rq = max(threshold, FREE_QUERY)
+                rq = threshold if threshold >= FREE_QUERY else FREE_QUERY
                 near = self._field.overlapping(x, y, self._radius + rq)
                 self._free = (x, y, -1.0) if near else (x, y, rq)
+        # a collider beyond `far` of the body (by its outline) cannot matter (see above)
+        far = travel + CONTACT_GAP + CLOSEST_SAFETY
         if self._others:
-            r = self._radius + threshold
+            r = self._radius + (threshold if threshold < far else far)
             for other in self._others:
                 op = other._pose
                 if math.hypot(op[0] - x, op[1] - y) - other._radius < r:
@@ -543,15 +573,15 @@ class KinematicBody:
         if not near:
             return threshold, []
         farther = self._field.farther
-        reach = self._radius + threshold + CLOSEST_SAFETY
-        cid, me = self._cid, self._bid
+        reach = self._radius + (threshold + CLOSEST_SAFETY if threshold < far else far)
+        me, closest_points = self._bid, self._closest_points
         pts = []
         for other in near:
             if farther(other, x, y, reach):
                 continue
             if self._body_at != pose:
                 self._place_body(pose)
-            pts += pb.getClosestPoints(me, other, threshold, physicsClientId=cid)
+            pts += closest_points(me, other, threshold)
         d = threshold
         for q in pts:
             if q[8] < d:
@@ -570,7 +600,7 @@ class KinematicBody:
             if t >= self._next_tick - 1e-12:
                 motors.draw_noise()
                 self._next_tick = (math.floor(t / SPEED_TICK + 1e-9) + 1) * SPEED_TICK
-            piece_end = min(end, self._next_tick)
+            piece_end = end if end <= self._next_tick else self._next_tick
             self._piece(piece_end - t)
             t = piece_end
 
@@ -595,11 +625,8 @@ class KinematicBody:
             enc[1] += er * dt / SPEED_TICK
             return
         omega = abs(vr - vl) / axle
-        h_slide = SLIDE_STEP / speed
-        if omega > 0.0:
-            h_slide = min(h_slide, SLIDE_TURN / omega)
         t = 0.0
-        d, pts = self._closest(pose, speed * dt + BROAD_MARGIN)
+        d, pts = self._closest(pose, speed * dt + BROAD_MARGIN, speed * dt)
         deflected = False
         while True:
             rem = dt - t
@@ -617,10 +644,16 @@ class KinematicBody:
                 pose = kinematics.integrate(pose, vl, vr, h, axle)
                 self._count(h)
                 t += h
-                d, pts = self._closest(pose, speed * (dt - t) + BROAD_MARGIN)
+                d, pts = self._closest(pose, speed * (dt - t) + BROAD_MARGIN, speed * (dt - t))
                 continue
-            # near something: one chord, clipped by the contacts' half-planes
-            h = min(rem, h_slide)
+            # near something: one chord (at most SLIDE_STEP and SLIDE_TURN), clipped by the
+            # contacts' half-planes
+            h_slide = SLIDE_STEP / speed
+            if omega > 0.0:
+                h_turn = SLIDE_TURN / omega
+                if h_turn < h_slide:
+                    h_slide = h_turn
+            h = rem if rem <= h_slide else h_slide
             nxt = kinematics.integrate(pose, vl, vr, h, axle)
             cx, cy = nxt[0] - pose[0], nxt[1] - pose[1]
             dx, dy = _constrain(cx, cy, pts)
@@ -636,15 +669,17 @@ class KinematicBody:
                     if omega == 0.0:
                         h = rem
                     else:
-                        h = min(rem, SLIDE_TURN / omega)
+                        h_turn = SLIDE_TURN / omega
+                        h = rem if rem <= h_turn else h_turn
                         nxt = kinematics.integrate(pose, vl, vr, h, axle)
                 pose = (pose[0] + dx, pose[1] + dy, nxt[2])
                 self._count_slide(h, (dx * cx + dy * cy) / c2 if c2 > 0.0 else 0.0)
             t += h
             if t >= dt - 1e-12 or (dx == 0.0 and dy == 0.0 and omega == 0.0):
                 break
-            reach = min(speed * (dt - t), SLIDE_STEP)
-            d, pts = self._closest(pose, reach + BROAD_MARGIN)
+            travel = speed * (dt - t)
+            reach = travel if travel <= SLIDE_STEP else SLIDE_STEP
+            d, pts = self._closest(pose, reach + BROAD_MARGIN, travel)
         self._pose = pose
         if deflected:
             self.blocked = True
