@@ -188,12 +188,10 @@ def test_lazy_bodies_are_in_place_when_asked():
             assert pos[:2] == pytest.approx(body.pose[:2], abs=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="review8: kinematic ray culling rounds th * HEADINGS / "
-                   "2 pi, which loses the heading for |th| >~ 1e16 rad (place() accepts any "
-                   "finite heading); dd534a6 culled by cos/sin of th and was right")
 def test_culling_at_a_far_heading_matches_a_full_cast(monkeypatch):
     # a robot 2-4 cm in front of the arena's east wall at heading 1e17 rad (finite: place()
-    # takes it): the culled cast must equal a full one
+    # takes it): the culled cast must equal a full one (the tabulated headings lose the angle
+    # there: th * HEADINGS / 2 pi is rounded)
     original = kin.KinematicBackend.cast_rays
     differ = []
 
