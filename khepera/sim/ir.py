@@ -79,8 +79,12 @@ def counts(clean, noise: float, u) -> list[int]:
     floats: a Khepera has 8 sensors, too few for numpy to pay off; the same IEEE operations.
     A NaN, which no validated parameters give, raises ValueError: numpy's cast made it
     -2**63.)"""
-    return [round(min(max(c * (1.0 + noise * v), 0.0), 1023.0))
-            for c, v in zip(clean, u, strict=True)]
+    out = []
+    for c, v in zip(clean, u, strict=True):
+        x = c * (1.0 + noise * v)
+        x = 0.0 if 0.0 > x else x  # max(x, 0.0) and min(x, 1023.0) as the builtins pick,
+        out.append(round(1023.0 if 1023.0 < x else x))  # without their calls
+    return out
 
 
 class IRPipeline:
