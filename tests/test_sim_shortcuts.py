@@ -115,12 +115,11 @@ def test_colliders_out_of_a_moves_reach_are_farther_than_it():
                 assert min((q[8] for q in pts), default=math.inf) > travel + kin.CONTACT_GAP
     assert skipped > 1000
 
-@pytest.mark.parametrize("rays", [1, 5])
-def test_culled_rays_match_a_full_cast(monkeypatch, rays):
-    from khepera.params import RobotParams
-
+def _record_casts(monkeypatch) -> list:
+    """Make every ray cast of the kinematic backend also cast all its rays, every shell in
+    place; returns the list of (the cast's fractions or None, the full cast's) it fills."""
     original = kin.KinematicBackend.cast_rays
-    seen = {"culled": 0, "cast": 0}
+    pairs = []
 
     def checked(self, owners, make_rays):
         got = original(self, owners, make_rays)
@@ -129,19 +128,24 @@ def test_culled_rays_match_a_full_cast(monkeypatch, rays):
         frm, to = make_rays()
         res = pb.rayTestBatch(frm, to, numThreads=1, collisionFilterMask=RAY_GROUP,
                               physicsClientId=self._cid)
-        want = np.array([r[2] for r in res])
-        if got is None:
-            seen["culled"] += 1
-            assert (want == 1.0).all()
-        else:
-            seen["cast"] += 1
-            assert np.array_equal(got, want)
+        pairs.append((got, [r[2] for r in res]))
         return got
 
     monkeypatch.setattr(kin.KinematicBackend, "cast_rays", checked)
+    return pairs
+
+
+@pytest.mark.parametrize("rays", [1, 5])
+def test_culled_rays_match_a_full_cast(monkeypatch, rays):
+    from khepera.params import RobotParams
+
+    pairs = _record_casts(monkeypatch)
     with Simulation("arena", "kinematic", params=RobotParams(ir_rays=rays), seed=4) as sim:
         _babble(sim, 250, 4)
-    assert seen["culled"] > 50 and seen["cast"] > 50
+    for got, want in pairs:
+        assert (want == [1.0] * len(want)) if got is None else list(got) == want
+    culled = sum(got is None for got, _ in pairs)
+    assert culled > 50 and len(pairs) - culled > 50
 
 
 @pytest.mark.parametrize("rays", [1, 5])
@@ -192,21 +196,7 @@ def test_culling_at_a_far_heading_matches_a_full_cast(monkeypatch):
     # a robot 2-4 cm in front of the arena's east wall at heading 1e17 rad (finite: place()
     # takes it): the culled cast must equal a full one (the tabulated headings lose the angle
     # there: th * HEADINGS / 2 pi is rounded)
-    original = kin.KinematicBackend.cast_rays
-    differ = []
-
-    def checked(self, owners, make_rays):
-        got = original(self, owners, make_rays)
-        for b in self.bodies:
-            b._sync()
-        frm, to = make_rays()
-        res = pb.rayTestBatch(frm, to, numThreads=1, collisionFilterMask=RAY_GROUP,
-                              physicsClientId=self._cid)
-        want = [r[2] for r in res]
-        differ.append(list(got if got is not None else [1.0] * len(want)) != want)
-        return got
-
-    monkeypatch.setattr(kin.KinematicBackend, "cast_rays", checked)
+    pairs = _record_casts(monkeypatch)
     with Simulation("arena", "kinematic", seed=0) as sim:
         boxes = sim._learner._field.boxes
         east = max(b[3] for b in boxes)
@@ -216,4 +206,5 @@ def test_culling_at_a_far_heading_matches_a_full_cast(monkeypatch):
             sim.robot.place(wall_x - 0.06 + rng.uniform(0, 0.02), rng.uniform(-0.2, 0.2),
                             1e17 + rng.uniform(-3.0, 3.0))
             sim.robot.read_proximity()
-    assert not any(differ)
+    assert all((list(got) if got is not None else [1.0] * len(want)) == want
+               for got, want in pairs)
