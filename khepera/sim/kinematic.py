@@ -265,6 +265,12 @@ class KinematicBackend:
 
     def __init__(self, cid: int, world: World, urdf_dir: str):
         self._cid = cid  # nothing is stepped: no gravity, no solver parameters
+        # the IR rays see RAY_GROUP only; bound to the client as KinematicBody's calls are
+        # (numThreads 1 is PyBullet's default: each ray is cast alone either way)
+        self._ray_test = (functools.partial(pb.rayTestBatch, collisionFilterMask=RAY_GROUP)
+                          if cid == 0 else
+                          functools.partial(pb.rayTestBatch, collisionFilterMask=RAY_GROUP,
+                                            physicsClientId=cid))
         self.built = build_world(world, pb, cid, floor_collision=self.floor_collision)
         self._field = _StaticBodies(cid, self.built.statics)
         self.bodies: list[KinematicBody] = []
@@ -362,16 +368,13 @@ class KinematicBackend:
                         break
         frm, to = rays()
         if len(idx) == i0:
-            res = pb.rayTestBatch(frm, to, numThreads=1, collisionFilterMask=RAY_GROUP,
-                                  physicsClientId=self._cid)
-            return list(map(_FRACTION, res))
+            return list(map(_FRACTION, self._ray_test(frm, to)))
         frm, to = frm.tolist(), to.tolist()
         frm_cast, to_cast = [], []
         for i in idx:
             frm_cast.append(frm[i])
             to_cast.append(to[i])
-        res = pb.rayTestBatch(frm_cast, to_cast, numThreads=1, collisionFilterMask=RAY_GROUP,
-                              physicsClientId=self._cid)
+        res = self._ray_test(frm_cast, to_cast)
         fracs = [1.0] * i0
         for i, hit in zip(idx, res, strict=True):
             fracs[i] = hit[2]
@@ -472,8 +475,7 @@ class KinematicBody:
 
     def _sync_shell(self) -> None:
         x, y, th = pose = self._pose
-        pb.resetBasePositionAndOrientation(self.shell, (x, y, 0.0), quat(th),
-                                           physicsClientId=self._cid)
+        self._reset_pose(self.shell, (x, y, 0.0), quat(th))
         self._shell_at = pose
 
     def _sync(self) -> None:
