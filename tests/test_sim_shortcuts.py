@@ -64,6 +64,15 @@ def test_round_obstacles_are_discs_seen_from_above():
             assert disc and (cx, cy) == pytest.approx((x, y), abs=1e-12)
             assert r == pytest.approx(0.035, abs=0.0051)
 
+
+def _place_at_random(body: int, cid: int, rng) -> tuple[float, float]:
+    """Put PyBullet body ``body`` at a random pose in and around the arena; its (x, y)."""
+    x, y = rng.uniform(-0.52, 0.52, 2)
+    pb.resetBasePositionAndOrientation(body, (x, y, 0.0), kin.quat(rng.uniform(-math.pi, math.pi)),
+                                       physicsClientId=cid)
+    return x, y
+
+
 def test_skipped_closest_point_queries_would_find_nothing():
     with Simulation("arena", "kinematic") as sim:
         field, cid = sim._backend._field, sim._cid
@@ -71,18 +80,14 @@ def test_skipped_closest_point_queries_would_find_nothing():
         rng = np.random.default_rng(1)
         skipped = 0
         for _ in range(4000):
-            x, y = rng.uniform(-0.52, 0.52, 2)
-            th = rng.uniform(-math.pi, math.pi)
+            x, y = _place_at_random(me, cid, rng)
             threshold = rng.uniform(0.001, 0.08)
-            pb.resetBasePositionAndOrientation(me, (x, y, 0.0), kin.quat(th),
-                                               physicsClientId=cid)
             for body in field.ids:
                 reach = sim._learner._radius + threshold + kin.CLOSEST_SAFETY
                 if field.farther(body, x, y, reach):
                     skipped += 1
                     assert pb.getClosestPoints(me, body, threshold, physicsClientId=cid) == ()
     assert skipped > 1000
-
 
 
 def test_colliders_out_of_a_moves_reach_are_farther_than_it():
@@ -95,12 +100,9 @@ def test_colliders_out_of_a_moves_reach_are_farther_than_it():
         rng = np.random.default_rng(2)
         skipped = 0
         for _ in range(3000):
-            x, y = rng.uniform(-0.52, 0.52, 2)
-            th = rng.uniform(-math.pi, math.pi)
+            x, y = _place_at_random(me, cid, rng)
             travel = rng.uniform(0.0, 0.05)
             far = travel + kin.CONTACT_GAP + kin.CLOSEST_SAFETY
-            pb.resetBasePositionAndOrientation(me, (x, y, 0.0), kin.quat(th),
-                                               physicsClientId=cid)
             a = rng.uniform(-math.pi, math.pi)
             c = 2 * r + rng.uniform(0.0, 0.06)
             ox, oy = x + c * math.cos(a), y + c * math.sin(a)

@@ -52,12 +52,13 @@ class IRSensors:
                 return _ZEROS.copy()
             model, reach = p.ir_model, p.ir_range
             clean = [sensors.response(model, fracs[j] * reach, reach) for j in hit]
-            if lay.k > 1:  # (one ray per sensor: a sensor's reading is its ray's)
+            lit = hit  # the sensors to read: with one ray per sensor, its ray's
+            if lay.k > 1:
                 sums = lay.combine_sparse(hit, clean)
-                hit = [i for i, c in enumerate(sums) if c != 0.0]  # (0 reads 0 with any noise)
-                clean = [sums[i] for i in hit]
+                lit = [i for i, c in enumerate(sums) if c != 0.0]  # (0 reads 0 with any noise)
+                clean = [sums[i] for i in lit]
             out = [0] * N_IR
-            for i, c in zip(hit, counts(clean, p.ir_noise, [u[i] for i in hit]), strict=True):
+            for i, c in zip(lit, counts(clean, p.ir_noise, [u[i] for i in lit]), strict=True):
                 out[i] = c
             return np.array(out)
         per_ray = sensors.response(p.ir_model, np.array(fracs) * p.ir_range, p.ir_range)

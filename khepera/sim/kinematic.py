@@ -60,8 +60,8 @@ CLOSEST_SAFETY = 1e-4  # m: a static body this much beyond a query's distance is
 HEADINGS = 1024  # headings at which the sensor discs' offsets are tabulated (ray culling)
 
 _FRACTION = operator.itemgetter(2)
-# In the motion code below, ``a if a <= b else b`` is min(a, b) (the same float, without
-# the cost of a builtin call that parses keywords); likewise for max.
+# In the motion code below, ``a if a <= b else b`` is min(a, b) for the non-NaN floats there
+# (the same float, without the cost of a builtin call that parses keywords); likewise for max.
 
 
 def _constrain(dx: float, dy: float, pts) -> tuple[float, float]:
@@ -144,6 +144,15 @@ def _static_grid(boxes: tuple[tuple[float, float, float, float], ...],
     return x0, y0, nx, ny, linf.ravel().tolist(), clear.ravel().tolist(), candidates
 
 
+def _on_client(fn, cid: int, **keywords):
+    """PyBullet function ``fn`` bound to client ``cid`` and ``keywords``: without the
+    ``physicsClientId`` keyword on client 0, PyBullet's default (the same call; parsing a
+    keyword costs ~1.6-3.5k instructions a call on the hot paths)."""
+    if cid != 0:
+        keywords["physicsClientId"] = cid
+    return functools.partial(fn, **keywords) if keywords else fn
+
+
 @functools.lru_cache(maxsize=16)
 def _turned_discs(discs: tuple[tuple[float, float, float], ...]) -> list[list[tuple]]:
     """``KinematicBackend._ray_bounds``' table ``turned`` of the sensor discs (cx, cy, r)."""
@@ -152,6 +161,7 @@ def _turned_discs(discs: tuple[tuple[float, float, float], ...]) -> list[list[tu
     c, s = np.cos(th)[:, None], np.sin(th)[:, None]
     ox = (c * o[:, 0] - s * o[:, 1]) / GRID_CELL
     oy = (s * o[:, 0] + c * o[:, 1]) / GRID_CELL
+    # (+1e-9 m: the table's own rounding, far below the growth)
     grown = [r + math.hypot(cx, cy) * math.pi / HEADINGS + 1e-9 for cx, cy, r in discs]
     return [list(zip(a, b, grown, strict=True))
             for a, b in zip(ox.tolist(), oy.tolist(), strict=True)]
@@ -265,12 +275,9 @@ class KinematicBackend:
 
     def __init__(self, cid: int, world: World, urdf_dir: str):
         self._cid = cid  # nothing is stepped: no gravity, no solver parameters
-        # the IR rays see RAY_GROUP only; bound to the client as KinematicBody's calls are
-        # (numThreads 1 is PyBullet's default: each ray is cast alone either way)
-        self._ray_test = (functools.partial(pb.rayTestBatch, collisionFilterMask=RAY_GROUP)
-                          if cid == 0 else
-                          functools.partial(pb.rayTestBatch, collisionFilterMask=RAY_GROUP,
-                                            physicsClientId=cid))
+        # the IR rays see RAY_GROUP only (numThreads is left at PyBullet's default, 1: each
+        # ray is cast alone either way)
+        self._ray_test = _on_client(pb.rayTestBatch, cid, collisionFilterMask=RAY_GROUP)
         self.built = build_world(world, pb, cid, floor_collision=self.floor_collision)
         self._field = _StaticBodies(cid, self.built.statics)
         self.bodies: list[KinematicBody] = []
@@ -394,15 +401,9 @@ class KinematicBody:
         self.motors = Motors(params, motor_rng)
         self.blocked = False
         self._cid = cid
-        # the two PyBullet calls of the motion path, bound to the client; without the keyword
-        # when it is client 0 (PyBullet's default): parsing it costs ~3.5k instructions a call
-        if cid == 0:
-            self._closest_points, self._reset_pose = (pb.getClosestPoints,
-                                                      pb.resetBasePositionAndOrientation)
-        else:
-            self._closest_points = functools.partial(pb.getClosestPoints, physicsClientId=cid)
-            self._reset_pose = functools.partial(pb.resetBasePositionAndOrientation,
-                                                 physicsClientId=cid)
+        # the two PyBullet calls of the motion path and the shells, bound to the client
+        self._closest_points = _on_client(pb.getClosestPoints, cid)
+        self._reset_pose = _on_client(pb.resetBasePositionAndOrientation, cid)
         self._field = field
         self._statics = field.ids  # static bodies of the world
         self._others: list[KinematicBody] = []  # the other robots
